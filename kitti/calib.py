@@ -1,0 +1,73 @@
+"""KITTI calibration: LiDAR -> rectified camera 0 -> image_2."""
+from pathlib import Path
+
+import numpy as np
+
+from .errors import KittiFormatError
+
+REQUIRED = {"P2": 12, "R0_rect": 9, "Tr_velo_to_cam": 12}
+
+
+def _homogeneous(points):
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return np.hstack([points, np.ones((len(points), 1))])
+
+
+class Calibration:
+    """P2 (3x4), R0 (3x3), V2C (3x4); every transform takes and returns (N, 3) or (N, 2) arrays."""
+
+    def __init__(self, P2, R0, V2C):
+        self.P2 = np.asarray(P2, dtype=np.float64).reshape(3, 4)
+        self.R0 = np.asarray(R0, dtype=np.float64).reshape(3, 3)
+        self.V2C = np.asarray(V2C, dtype=np.float64).reshape(3, 4)
+        # velo -> rect is R0_rect @ Tr_velo_to_cam, as a 4x4 rigid transform.
+        self.velo_to_rect_4x4 = np.eye(4)
+        self.velo_to_rect_4x4[:3] = self.R0 @ self.V2C
+        self.rect_to_velo_4x4 = np.linalg.inv(self.velo_to_rect_4x4)
+
+    @classmethod
+    def from_file(cls, path):
+        path = Path(path)
+        try:
+            lines = path.read_text().splitlines()
+        except (OSError, UnicodeDecodeError) as err:
+            raise KittiFormatError(path, f"cannot read calibration: {err}") from None
+        found = {}
+        for n, line in enumerate(lines, 1):
+            if ":" not in line:
+                continue
+            key, values = line.split(":", 1)
+            key = key.strip()
+            if key not in REQUIRED:
+                continue
+            try:
+                numbers = np.array([float(v) for v in values.split()])
+            except ValueError:
+                raise KittiFormatError(path, f"{key} holds a non-numeric value", n) from None
+            if numbers.size != REQUIRED[key] or not np.all(np.isfinite(numbers)):
+                raise KittiFormatError(path, f"{key} has {numbers.size} values, expected {REQUIRED[key]} "
+                                             "finite numbers", n)
+            found[key] = numbers
+        missing = [k for k in REQUIRED if k not in found]
+        if missing:
+            raise KittiFormatError(path, f"missing {', '.join(missing)} (expected lines 'P2: ...', "
+                                         "'R0_rect: ...', 'Tr_velo_to_cam: ...')")
+        return cls(found["P2"], found["R0_rect"], found["Tr_velo_to_cam"])
+
+    def velo_to_rect(self, points):
+        return (_homogeneous(points) @ self.velo_to_rect_4x4.T)[:, :3]
+
+    def rect_to_velo(self, points):
+        return (_homogeneous(points) @ self.rect_to_velo_4x4.T)[:, :3]
+
+    def rect_to_image(self, points):
+        """(N, 2) pixel coordinates; points must be in front of the camera (z > 0)."""
+        uvw = _homogeneous(points) @ self.P2.T
+        return uvw[:, :2] / uvw[:, 2:3]
+
+    def velo_to_image(self, points):
+        return self.rect_to_image(self.velo_to_rect(points))
+
+    def rect_depth(self, points):
+        """Depth along the image_2 optical axis (the third row of P2), for in-front tests."""
+        return (_homogeneous(points) @ self.P2.T)[:, 2]

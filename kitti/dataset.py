@@ -1,0 +1,63 @@
+"""A KITTI object-detection data root: training/{velodyne,image_2,calib,label_2} and ImageSets/."""
+from pathlib import Path
+
+from .calib import Calibration
+from .errors import KittiFormatError
+from .io import check_frame_id, read_image, read_labels, read_velodyne
+
+LAYOUT = ("training/velodyne/<id>.bin, training/image_2/<id>.png, training/calib/<id>.txt, "
+          "training/label_2/<id>.txt and ImageSets/<split>.txt")
+
+
+class Dataset:
+    def __init__(self, root, part="training"):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise FileNotFoundError(f"KITTI data root {self.root} does not exist (expected {LAYOUT})")
+        self.part = self.root / part
+
+    def ids(self, split):
+        """Frame ids of ImageSets/<split>.txt (`split` a name like 'val' or a path to a list)."""
+        path = Path(split)
+        if not path.is_file():
+            path = self.root / "ImageSets" / f"{split}.txt"
+        if not path.is_file():
+            raise FileNotFoundError(f"split {split!r}: neither a file nor {path}")
+        ids = []
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            if line.strip():
+                try:
+                    ids.append(check_frame_id(line.strip()))
+                except ValueError as err:
+                    raise KittiFormatError(path, str(err), n) from None
+        return ids
+
+    def path(self, kind, frame_id, suffix):
+        frame_id = check_frame_id(frame_id)
+        path = self.part / kind / f"{frame_id}{suffix}"
+        if not path.is_file():
+            raise FileNotFoundError(f"frame {frame_id} is not in data root {self.root}: {path} is missing")
+        return path
+
+    def velodyne(self, frame_id):
+        return read_velodyne(self.path("velodyne", frame_id, ".bin"))
+
+    def image(self, frame_id):
+        return read_image(self.path("image_2", frame_id, ".png"))
+
+    def calib(self, frame_id):
+        return Calibration.from_file(self.path("calib", frame_id, ".txt"))
+
+    def labels(self, frame_id):
+        return read_labels(self.path("label_2", frame_id, ".txt"))
+
+    def has_labels(self, frame_id):
+        return (self.part / "label_2" / f"{check_frame_id(frame_id)}.txt").is_file()
+
+    def image_shape(self, frame_id):
+        """(H, W) of image_2 without decoding the whole picture."""
+        path = self.path("image_2", frame_id, ".png")
+        header = path.read_bytes()[:24]
+        if header[:8] == b"\x89PNG\r\n\x1a\n" and len(header) == 24:
+            return int.from_bytes(header[20:24], "big"), int.from_bytes(header[16:20], "big")
+        return self.image(frame_id).shape[:2]

@@ -1,0 +1,134 @@
+"""Readers and writers for KITTI velodyne scans, images and object labels."""
+from dataclasses import dataclass
+from pathlib import Path
+import os
+import re
+import tempfile
+
+import numpy as np
+
+from .errors import KittiFormatError
+
+FRAME_ID = re.compile(r"^[0-9]{6}$")
+
+
+def check_frame_id(frame_id):
+    """A KITTI frame id is exactly six digits; anything else (paths, short ids) is refused."""
+    frame_id = str(frame_id)
+    if not FRAME_ID.match(frame_id):
+        raise ValueError(f"frame id {frame_id!r} is not six digits (expected e.g. '000123')")
+    return frame_id
+
+
+def read_velodyne(path):
+    """(N, 4) float32 x, y, z, reflectance in the LiDAR frame."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise KittiFormatError(path, f"cannot read velodyne scan: {err.strerror}") from None
+    if len(raw) % 16:
+        raise KittiFormatError(path, f"velodyne scan is {len(raw)} bytes, not a multiple of 16 "
+                                     "(4 float32 per point: x, y, z, reflectance)")
+    return np.frombuffer(raw, dtype="<f4").reshape(-1, 4).astype(np.float32)
+
+
+def read_image(path):
+    """(H, W, 3) uint8 RGB."""
+    import cv2
+    path = Path(path)
+    data = np.fromfile(path, dtype=np.uint8) if path.is_file() else None
+    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data is not None and data.size else None
+    if image is None:
+        raise KittiFormatError(path, "cannot read image (missing, empty or not a PNG/JPEG)")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+@dataclass
+class Object3D:
+    """One line of a KITTI label or result file (camera frame, metres, radians)."""
+    type: str
+    truncation: float
+    occlusion: int
+    alpha: float
+    box2d: tuple  # x1, y1, x2, y2 in pixels
+    h: float
+    w: float
+    l: float
+    x: float
+    y: float
+    z: float
+    ry: float
+    score: float = None
+
+    @property
+    def box3d(self):
+        """[x, y, z, h, w, l, ry]: bottom centre in the rectified camera frame."""
+        return np.array([self.x, self.y, self.z, self.h, self.w, self.l, self.ry], dtype=np.float64)
+
+    def to_line(self):
+        fields = [self.type, f"{self.truncation:.2f}", str(int(self.occlusion)), f"{self.alpha:.2f}",
+                  *(f"{v:.2f}" for v in self.box2d),
+                  *(f"{v:.2f}" for v in (self.h, self.w, self.l, self.x, self.y, self.z, self.ry))]
+        if self.score is not None:
+            fields.append(f"{self.score:.4f}")
+        return " ".join(fields)
+
+
+def parse_label_line(text, path, line_no, need_score=False):
+    fields = text.split()
+    if len(fields) < 15:
+        raise KittiFormatError(path, f"{len(fields)} fields, expected 15 (16 with a score)", line_no)
+    if need_score and len(fields) < 16:
+        raise KittiFormatError(path, "no score column: a result line needs 16 fields, score last", line_no)
+    try:
+        values = [float(v) for v in fields[1:16]]
+    except ValueError:
+        bad = next(v for v in fields[1:16] if not _is_float(v))
+        raise KittiFormatError(path, f"non-numeric field {bad!r}", line_no) from None
+    if not np.all(np.isfinite(values)):
+        raise KittiFormatError(path, "non-finite number", line_no)
+    return Object3D(type=fields[0], truncation=values[0], occlusion=int(values[1]), alpha=values[2],
+                    box2d=tuple(values[3:7]), h=values[7], w=values[8], l=values[9],
+                    x=values[10], y=values[11], z=values[12], ry=values[13],
+                    score=values[14] if len(values) > 14 else None)
+
+
+def _is_float(text):
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def read_labels(path, need_score=False):
+    """list[Object3D] from a label (15 fields) or result (16 fields) file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise KittiFormatError(path, "not a text file") from None
+    except OSError as err:
+        raise KittiFormatError(path, f"cannot read labels: {err.strerror}") from None
+    return [parse_label_line(line, path, n, need_score)
+            for n, line in enumerate(text.splitlines(), 1) if line.strip()]
+
+
+def write_text_atomic(path, text):
+    """Write to a temporary file beside `path`, then rename: never a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_labels(path, objects):
+    """15 fields per object, 16 when it has a score."""
+    write_text_atomic(path, "".join(o.to_line() + "\n" for o in objects))

@@ -1,0 +1,126 @@
+"""Readers and writers against the six real KITTI frames, and every bad input."""
+import numpy as np
+import pytest
+
+import kitti
+
+
+def test_every_sample_file_reads(sample):
+    ids = sample.ids("sample")
+    assert ids == [f"{i:06d}" for i in range(6)]
+    counts = {}
+    for frame in ids:
+        points = sample.velodyne(frame)
+        assert points.dtype == np.float32 and points.shape[1] == 4 and len(points) > 100_000
+        image = sample.image(frame)
+        assert image.dtype == np.uint8 and image.shape[2] == 3
+        assert image.shape[:2] == ((370, 1224) if frame == "000000" else (375, 1242))
+        calib = sample.calib(frame)
+        assert calib.P2.shape == (3, 4) and calib.R0.shape == (3, 3) and calib.V2C.shape == (3, 4)
+        for obj in sample.labels(frame):
+            counts[obj.type] = counts.get(obj.type, 0) + 1
+            assert obj.score is None
+    assert counts == {"Car": 5, "Truck": 1, "Cyclist": 1, "Pedestrian": 2, "Misc": 1, "DontCare": 15}
+
+
+def test_image_is_rgb_not_bgr(sample):
+    # The sky in the top rows of frame 000001 is blue-ish grey: blue must not be below red.
+    sky = sample.image("000001")[:30].reshape(-1, 3).mean(0)
+    assert sky[2] >= sky[0]
+
+
+def test_first_label_fields(sample):
+    obj = sample.labels("000000")[0]
+    assert obj.type == "Pedestrian"
+    assert obj.box2d == (712.40, 143.00, 810.73, 307.92)
+    np.testing.assert_allclose(obj.box3d, [1.84, 1.47, 8.41, 1.89, 0.48, 1.20, 0.01])
+
+
+def test_label_round_trip(sample, tmp_path):
+    objects = sample.labels("000001")
+    kitti.write_labels(tmp_path / "a.txt", objects)
+    again = kitti.read_labels(tmp_path / "a.txt")
+    assert [o.type for o in again] == [o.type for o in objects]
+    for a, b in zip(objects, again):
+        np.testing.assert_allclose(a.box3d, b.box3d, atol=0.006)
+        np.testing.assert_allclose(a.box2d, b.box2d, atol=0.006)
+    scored = [kitti.Object3D(**{**o.__dict__, "score": 0.5}) for o in objects]
+    kitti.write_labels(tmp_path / "b.txt", scored)
+    lines = (tmp_path / "b.txt").read_text().splitlines()
+    assert all(len(line.split()) == 16 for line in lines)
+    assert all(len(line.split()) == 15 for line in (tmp_path / "a.txt").read_text().splitlines())
+    assert kitti.read_labels(tmp_path / "b.txt")[0].score == 0.5
+
+
+def test_velodyne_size_not_multiple_of_16(tmp_path):
+    path = tmp_path / "000000.bin"
+    path.write_bytes(b"\0" * 20)
+    with pytest.raises(kitti.KittiFormatError, match="000000.bin.*multiple of 16"):
+        kitti.read_velodyne(path)
+
+
+@pytest.mark.parametrize("drop", ["P2", "R0_rect", "Tr_velo_to_cam"])
+def test_calibration_missing_matrix(sample_root, tmp_path, drop):
+    text = (sample_root / "training/calib/000001.txt").read_text()
+    path = tmp_path / "calib.txt"
+    path.write_text("".join(l + "\n" for l in text.splitlines() if not l.startswith(drop + ":")))
+    with pytest.raises(kitti.KittiFormatError, match=f"calib.txt.*missing {drop}"):
+        kitti.Calibration.from_file(path)
+
+
+def test_calibration_wrong_value_count(sample_root, tmp_path):
+    lines = (sample_root / "training/calib/000001.txt").read_text().splitlines()
+    lines[2] = " ".join(lines[2].split()[:-1])          # P2 with 11 values
+    path = tmp_path / "calib.txt"
+    path.write_text("\n".join(lines))
+    with pytest.raises(kitti.KittiFormatError, match="line 3: P2 has 11 values, expected 12"):
+        kitti.Calibration.from_file(path)
+
+
+def test_label_too_few_fields_and_non_numeric(tmp_path):
+    path = tmp_path / "l.txt"
+    path.write_text("Car 0.00 0 1.55 614.24 181.78 727.31 284.77 1.57 1.73 4.15 1.00 1.75 13.22 1.62\n"
+                    "Car 0 0 1.5 1 2 3\n")
+    with pytest.raises(kitti.KittiFormatError, match="l.txt, line 2: 7 fields, expected 15"):
+        kitti.read_labels(path)
+    path.write_text("Car 0.00 0 1.55 614.24 181.78 727.31 abc 1.57 1.73 4.15 1.00 1.75 13.22 1.62\n")
+    with pytest.raises(kitti.KittiFormatError, match="line 1: non-numeric field 'abc'"):
+        kitti.read_labels(path)
+
+
+def test_result_needs_score(tmp_path):
+    path = tmp_path / "r.txt"
+    path.write_text("Car 0.00 0 1.55 614.24 181.78 727.31 284.77 1.57 1.73 4.15 1.00 1.75 13.22 1.62\n")
+    with pytest.raises(kitti.KittiFormatError, match="no score column"):
+        kitti.read_labels(path, need_score=True)
+
+
+def test_unreadable_image(tmp_path):
+    path = tmp_path / "000000.png"
+    path.write_bytes(b"not a png")
+    with pytest.raises(kitti.KittiFormatError, match="000000.png.*cannot read image"):
+        kitti.read_image(path)
+    with pytest.raises(kitti.KittiFormatError):
+        kitti.read_image(tmp_path / "absent.png")
+
+
+@pytest.mark.parametrize("bad", ["../../etc/passwd", "12345", "0000001", "00000a", ""])
+def test_frame_id_must_be_six_digits(sample, bad):
+    with pytest.raises(ValueError, match="six digits"):
+        sample.velodyne(bad)
+
+
+def test_missing_frame_names_id_and_root(sample, sample_root):
+    with pytest.raises(FileNotFoundError, match=f"999999.*{sample_root}"):
+        sample.calib("999999")
+
+
+def test_missing_root():
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        kitti.Dataset("/nonexistent/kitti")
+
+
+def test_split_files(sample, sample_root):
+    assert len(sample.ids("train")) == 3712 and len(sample.ids("val")) == 3769
+    assert {"000000", "000003"} <= set(sample.ids("train"))
+    assert sample.ids(sample_root / "ImageSets" / "sample.txt") == sample.ids("sample")
