@@ -1,0 +1,328 @@
+"""KITTI object evaluation: the official protocol (2D, AOS, BEV, 3D; R11 and R40) and the paper's.
+
+python -m kitti.eval --gt-dir G --det-dir D [--split FILE_OR_NAME] [--protocol official|paper] [--json OUT]
+
+The rules are those of KITTI's devkit (evaluate_object_3d_offline.cpp): per class and
+difficulty, ground truth of the class that is too small, too occluded or too truncated,
+and ground truth of the neighbouring class (Van for Car, Person_sitting for Pedestrian), is
+"ignored" (a detection on it is neither right nor wrong); detections lower than the
+difficulty's minimum height are ignored likewise; detections inside DontCare regions do not
+count as false positives (2D metric). Detections are matched greedily to ground truth; 41
+score thresholds sampled along recall give the precision curve, interpolated (the maximum
+precision at any higher recall), averaged at 11 recall points (R11: 0, 0.1, ..., 1) or at 40
+(R40: 1/40, ..., 1). Everything is vectorised over frames and thresholds at once.
+"""
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .geometry import camera_bev_rects
+from .io import check_frame_id, read_labels, write_text_atomic
+from .iou import bev_iou, box2d_iou, camera_boxes_iou_3d
+
+MIN_HEIGHT = (40, 25, 25)
+MAX_OCCLUSION = (0, 1, 2)
+MAX_TRUNCATION = (0.15, 0.3, 0.5)
+DIFFICULTIES = ("easy", "moderate", "hard")
+METRICS = ("bbox", "bev", "3d")
+N_SAMPLE_PTS = 41
+OFFICIAL = {"Car": 0.7, "Pedestrian": 0.5, "Cyclist": 0.5}
+OFFICIAL_NEIGHBOURS = {"Car": {"Van"}, "Pedestrian": {"Person_sitting"}, "Cyclist": set()}
+PAPER = {"Car": 0.7, "Van": 0.7, "Truck": 0.7, "Pedestrian": 0.4, "Cyclist": 0.4}
+PAPER_NEIGHBOURS = {"Misc", "Tram", "Person_sitting"}
+PAPER_DONTCARE_OVERLAP = 0.5
+
+
+@dataclass
+class Frame:
+    """One frame's labels as arrays, and its overlaps (detections x ground truth) per metric."""
+    gt_type: np.ndarray
+    gt_height: np.ndarray
+    gt_occ: np.ndarray
+    gt_trunc: np.ndarray
+    gt_alpha: np.ndarray
+    det_type: np.ndarray
+    det_height: np.ndarray
+    det_score: np.ndarray
+    det_alpha: np.ndarray
+    overlaps: dict = field(default_factory=dict)
+    dc_overlap: np.ndarray = None          # (D, C) detection area inside each DontCare region
+
+
+def frame_arrays(gt, det):
+    care = [o for o in gt if o.type != "DontCare"]
+    dc = [o for o in gt if o.type == "DontCare"]
+    arr = lambda objs, f, dt=np.float64: np.array([f(o) for o in objs], dtype=dt)
+    frame = Frame(
+        gt_type=np.array([o.type for o in care], dtype=object),
+        gt_height=arr(care, lambda o: o.box2d[3] - o.box2d[1]),
+        gt_occ=arr(care, lambda o: o.occlusion), gt_trunc=arr(care, lambda o: o.truncation),
+        gt_alpha=arr(care, lambda o: o.alpha),
+        det_type=np.array([o.type.lower() for o in det], dtype=object),
+        det_height=arr(det, lambda o: o.box2d[3] - o.box2d[1]),
+        det_score=arr(det, lambda o: o.score), det_alpha=arr(det, lambda o: o.alpha))
+    g2d, d2d = arr(care, lambda o: o.box2d).reshape(-1, 4), arr(det, lambda o: o.box2d).reshape(-1, 4)
+    g3d, d3d = arr(care, lambda o: o.box3d).reshape(-1, 7), arr(det, lambda o: o.box3d).reshape(-1, 7)
+    frame.overlaps["bbox"] = box2d_iou(d2d, g2d)
+    frame.overlaps["bev"] = bev_iou(camera_bev_rects(d3d), camera_bev_rects(g3d))
+    frame.overlaps["3d"] = camera_boxes_iou_3d(d3d, g3d)
+    frame.dc_overlap = box2d_iou(d2d, arr(dc, lambda o: o.box2d).reshape(-1, 4), criterion=0)
+    return frame
+
+
+def ignore_flags(frame, cls, difficulty, protocol):
+    """ignored_gt (G,) and ignored_det (D,) in {0 counted, 1 ignored, -1 not this class} (devkit)."""
+    if protocol == "official":
+        valid = np.where(frame.gt_type == cls, 1, np.where(np.isin(frame.gt_type, list(OFFICIAL_NEIGHBOURS[cls])), 0, -1))
+        det_valid = frame.det_type == cls.lower()
+    else:  # the paper's: class-agnostic detections; the other evaluated classes are neighbours
+        targets = PAPER if cls == "All" else {cls: PAPER[cls]}
+        others = (set(PAPER) - set(targets)) | PAPER_NEIGHBOURS
+        valid = np.where(np.isin(frame.gt_type, list(targets)), 1, np.where(np.isin(frame.gt_type, list(others)), 0, -1))
+        det_valid = np.ones(len(frame.det_type), bool)
+    too_hard = ((frame.gt_occ > MAX_OCCLUSION[difficulty]) | (frame.gt_trunc > MAX_TRUNCATION[difficulty])
+                | (np.trunc(frame.gt_height) < MIN_HEIGHT[difficulty]))
+    ignored_gt = np.where((valid == 1) & ~too_hard, 0, np.where((valid == 0) | ((valid == 1) & too_hard), 1, -1))
+    ignored_det = np.where(np.trunc(np.abs(frame.det_height)) < MIN_HEIGHT[difficulty], 1, np.where(det_valid, 0, -1))
+    return ignored_gt, ignored_det
+
+
+def gt_min_overlap(frame, cls, protocol):
+    if protocol == "official":
+        return np.full(len(frame.gt_type), OFFICIAL[cls])
+    return np.array([PAPER.get(t, 0.5) for t in frame.gt_type], dtype=np.float64)
+
+
+@dataclass
+class Batch:
+    """Padded arrays over frames: matchable detections only (others can only be false positives)."""
+    overlap: np.ndarray     # (F, G, D)
+    min_overlap: np.ndarray  # (F, G)
+    ignored_gt: np.ndarray  # (F, G), padding -1
+    ignored_det: np.ndarray  # (F, D), padding -1
+    score: np.ndarray       # (F, D)
+    dc_covered: np.ndarray  # (F, D)
+    gt_alpha: np.ndarray    # (F, G)
+    det_alpha: np.ndarray   # (F, D)
+    free_fp_scores: np.ndarray  # scores of counted detections that match no ground truth at all
+    n_gt: int
+
+
+def make_batch(frames, cls, difficulty, metric, protocol, dc_threshold):
+    rows, free, n_gt = [], [], 0
+    for f in frames:
+        ig, idet = ignore_flags(f, cls, difficulty, protocol)
+        n_gt += int((ig == 0).sum())
+        mo = gt_min_overlap(f, cls, protocol)
+        ov = f.overlaps[metric]
+        covered = ((f.dc_overlap > dc_threshold).any(1) if metric == "bbox" and f.dc_overlap.size
+                   else np.zeros(len(idet), bool))
+        live = idet != -1
+        matchable = live & ((ov > mo[None]) & (ig != -1)[None]).any(1) if ov.size else np.zeros(len(idet), bool)
+        free.append(f.det_score[live & ~matchable & (idet == 0) & ~covered])
+        if matchable.any():
+            keep_gt = ig != -1
+            rows.append((ov[matchable][:, keep_gt].T, mo[keep_gt], ig[keep_gt], idet[matchable], f.det_score[matchable],
+                         covered[matchable], f.gt_alpha[keep_gt], f.det_alpha[matchable]))
+    G = max((r[0].shape[0] for r in rows), default=0)
+    D = max((r[0].shape[1] for r in rows), default=0)
+    F = len(rows)
+
+    def pad(index, shape, fill, dtype):
+        out = np.full((F,) + shape, fill, dtype=dtype)
+        for k, r in enumerate(rows):
+            a = r[index]
+            out[(k,) + tuple(slice(0, s) for s in a.shape)] = a
+        return out
+
+    return Batch(pad(0, (G, D), 0.0, np.float64), pad(1, (G,), 1.0, np.float64), pad(2, (G,), -1, np.int8),
+                 pad(3, (D,), -1, np.int8), pad(4, (D,), -np.inf, np.float64), pad(5, (D,), False, bool),
+                 pad(6, (G,), 0.0, np.float64), pad(7, (D,), 0.0, np.float64),
+                 np.sort(np.concatenate(free)) if free else np.zeros(0), n_gt)
+
+
+def match(b, thresholds, compute_fp):
+    """The devkit's computeStatistics for every frame and threshold at once.
+    Returns tp, fp (matchable detections only), similarity (T,) and the tp scores (pass 1)."""
+    F, G, D = b.overlap.shape
+    T = len(thresholds)
+    active = b.score[:, None, :] >= thresholds[None, :, None]                     # (F, T, D)
+    assigned = np.zeros((F, T, D), bool)
+    tp = np.zeros((F, T), np.int64)
+    similarity = np.zeros((F, T))
+    tp_scores = []
+    frames = np.arange(F)[:, None]
+    for i in range(G):
+        ig = b.ignored_gt[:, i]
+        ov = b.overlap[:, i, :]
+        cand = (~assigned & active & (b.ignored_det != -1)[:, None] & (ov > b.min_overlap[:, i, None])[:, None]
+                & (ig != -1)[:, None, None])
+        if compute_fp:
+            counted = cand & (b.ignored_det == 0)[:, None]
+            pick_counted = np.where(counted, ov[:, None], -1.0).argmax(-1)
+            ignored_c = cand & (b.ignored_det == 1)[:, None]
+            det = np.where(counted.any(-1), pick_counted, ignored_c.argmax(-1))
+        else:
+            det = np.where(cand, b.score[:, None], -np.inf).argmax(-1)
+        found = cand.any(-1)                                                       # (F, T)
+        det_ignored = np.take_along_axis(b.ignored_det, det, 1) == 1
+        is_tp = found & (ig != 1)[:, None] & ~det_ignored
+        assigned[frames, np.arange(T)[None], det] |= found
+        tp += is_tp
+        if not compute_fp:
+            tp_scores.append(np.take_along_axis(b.score, det, 1)[is_tp])
+        delta = b.gt_alpha[:, i, None] - np.take_along_axis(b.det_alpha, det, 1)
+        similarity += np.where(is_tp, (1 + np.cos(delta)) / 2, 0)
+    fp = (~assigned & active & (b.ignored_det == 0)[:, None] & ~b.dc_covered[:, None]).sum(-1)
+    scores = np.concatenate(tp_scores) if tp_scores else np.zeros(0)
+    return tp.sum(0), fp.sum(0), similarity.sum(0), scores
+
+
+def thresholds_along_recall(scores, n_gt):
+    """The devkit's getThresholds: scores of true positives at 41 evenly spaced recalls."""
+    scores = np.sort(scores)[::-1]
+    chosen, current = [], 0.0
+    for i, s in enumerate(scores):
+        left = (i + 1) / n_gt
+        right = (i + 2) / n_gt if i < len(scores) - 1 else left
+        if (right - current) < (current - left) and i < len(scores) - 1:
+            continue
+        chosen.append(s)
+        current += 1 / (N_SAMPLE_PTS - 1.0)
+    return np.array(chosen)
+
+
+def precision_curves(frames, cls, difficulty, metric, protocol, dc_threshold):
+    """Interpolated precision (and AOS) at the 41 recall samples; zeros past the last."""
+    b = make_batch(frames, cls, difficulty, metric, protocol, dc_threshold)
+    precision, orientation = np.zeros(N_SAMPLE_PTS), np.zeros(N_SAMPLE_PTS)
+    if b.n_gt == 0:
+        return precision, orientation
+    _, _, _, scores = match(b, np.zeros(1), compute_fp=False)
+    thresholds = thresholds_along_recall(scores, b.n_gt)
+    if len(thresholds) == 0:
+        return precision, orientation
+    tp, fp, sim, _ = match(b, thresholds, compute_fp=True)
+    fp = fp + (len(b.free_fp_scores) - np.searchsorted(b.free_fp_scores, thresholds, side="left"))
+    k = len(thresholds)
+    precision[:k] = tp / np.maximum(tp + fp, 1)
+    orientation[:k] = sim / np.maximum(tp + fp, 1)
+    precision = np.maximum.accumulate(precision[::-1])[::-1]
+    orientation = np.maximum.accumulate(orientation[::-1])[::-1]
+    return precision, orientation
+
+
+def average_precision(precision, points):
+    """R11: mean at recall 0, 0.1, ..., 1; R40: mean at recall 1/40, ..., 1; in percent."""
+    return 100 * (precision[::4].sum() / 11 if points == 11 else precision[1:].sum() / 40)
+
+
+def evaluate_frames(gt_objects, det_objects, protocol="official", curves=None):
+    """gt_objects, det_objects: lists (one per frame) of Object3D. Returns the JSON structure."""
+    frames = [frame_arrays(g, d) for g, d in zip(gt_objects, det_objects)]
+    result = {"protocol": protocol, "r11": {}, "r40": {}}
+    if protocol == "official":
+        classes, metrics = list(OFFICIAL), ("bbox", "aos", "bev", "3d")
+    else:
+        classes, metrics = ["All"] + list(PAPER), ("bbox", "bev", "3d")
+    for cls in classes:
+        dc_threshold = OFFICIAL[cls] if protocol == "official" else PAPER_DONTCARE_OVERLAP
+        for key in ("r11", "r40"):
+            result[key][cls] = {m: [] for m in metrics}
+        for metric in METRICS:
+            for d in range(3):
+                prec, orient = precision_curves(frames, cls, d, metric, protocol, dc_threshold)
+                if curves is not None:
+                    curves[(cls, metric, DIFFICULTIES[d])] = prec
+                for key, points in (("r11", 11), ("r40", 40)):
+                    result[key][cls][metric].append(round(float(average_precision(prec, points)), 4))
+                    if metric == "bbox" and "aos" in metrics:
+                        result[key][cls]["aos"].append(round(float(average_precision(orient, points)), 4))
+    return result
+
+
+def load_folders(gt_dir, det_dir, split=None):
+    gt_dir, det_dir = Path(gt_dir), Path(det_dir)
+    if not gt_dir.is_dir():
+        raise FileNotFoundError(f"ground-truth folder {gt_dir} does not exist")
+    if not det_dir.is_dir():
+        raise FileNotFoundError(f"detection folder {det_dir} does not exist")
+    if split is None:
+        ids = sorted(p.stem for p in gt_dir.glob("*.txt"))
+    else:
+        path = Path(split)
+        if not path.is_file():
+            path = gt_dir.parent.parent / "ImageSets" / f"{split}.txt"
+        if not path.is_file():
+            raise FileNotFoundError(f"split {split!r}: neither a file nor {path}")
+        ids = [line.strip() for line in path.read_text().splitlines() if line.strip()]
+    ids = [check_frame_id(i) for i in ids]
+    gts = [read_labels(gt_dir / f"{i}.txt") for i in ids]
+    dets = [read_labels(det_dir / f"{i}.txt", need_score=True) if (det_dir / f"{i}.txt").is_file() else []
+            for i in ids]
+    return ids, gts, dets
+
+
+def format_table(result):
+    lines = [f"KITTI evaluation ({result['protocol']} protocol), AP in percent: easy / moderate / hard"]
+    for key in ("r11", "r40"):
+        lines.append(f"[{key.upper()}]")
+        for cls, metrics in result[key].items():
+            for metric, values in metrics.items():
+                lines.append(f"  {cls:<11} {metric:<5} " + " / ".join(f"{v:6.2f}" for v in values))
+    return "\n".join(lines)
+
+
+def plot_curves(curves, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    classes = sorted({c for c, _, _ in curves}, key=list(dict.fromkeys(c for c, _, _ in curves)).index)
+    fig, axes = plt.subplots(len(classes), 3, figsize=(12, 3 * len(classes)), squeeze=False)
+    recall = np.linspace(0, 1, N_SAMPLE_PTS)
+    for row, cls in enumerate(classes):
+        for col, metric in enumerate(METRICS):
+            ax = axes[row, col]
+            for diff in DIFFICULTIES:
+                ax.plot(recall, curves[(cls, metric, diff)], label=diff)
+            ax.set_title(f"{cls} {metric}"), ax.set_xlim(0, 1), ax.set_ylim(0, 1.02)
+            ax.set_xlabel("recall"), ax.set_ylabel("precision"), ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
+    fig.savefig(tmp, format="png", dpi=90)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="Evaluate KITTI result files against labels.")
+    p.add_argument("--gt-dir", required=True, help="label_2 folder")
+    p.add_argument("--det-dir", required=True, help="results folder: <id>.txt with 16 fields, score last")
+    p.add_argument("--split", help="ImageSets name or a file of frame ids (default: every file in --gt-dir)")
+    p.add_argument("--protocol", choices=["official", "paper"], default="official")
+    p.add_argument("--json", help="write the result here (and precision-recall curves beside it as PNG)")
+    args = p.parse_args(argv)
+    try:
+        start = time.perf_counter()
+        _, gts, dets = load_folders(args.gt_dir, args.det_dir, args.split)
+        curves = {}
+        result = evaluate_frames(gts, dets, args.protocol, curves)
+        result["frames"], result["seconds"] = len(gts), round(time.perf_counter() - start, 2)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(format_table(result))
+    print(f"{len(gts)} frames in {result['seconds']} s")
+    if args.json:
+        write_text_atomic(args.json, json.dumps(result, indent=2))
+        plot_curves(curves, Path(args.json).with_suffix(".png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,54 @@
+"""Training augmentation (VoxelNet 3.2): per-box perturbation, global scaling, global rotation."""
+import numpy as np
+
+from kitti.geometry import lidar_bev_rects, limit_angle, points_in_lidar_boxes
+from kitti.iou import bev_iou
+
+
+def rotate_z(xy, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([xy[..., 0] * c - xy[..., 1] * s, xy[..., 0] * s + xy[..., 1] * c], -1)
+
+
+def perturb_boxes(points, boxes, rng, max_rotation, translation_std):
+    """Turn each box and its points about the box's vertical axis by U[-r, r] and shift both by
+    N(0, std) per axis; a box that then overlaps another box (BEV) is put back."""
+    points, boxes = points.copy(), boxes.copy()
+    members = points_in_lidar_boxes(points, boxes)
+    for i in rng.permutation(len(boxes)):
+        angle = rng.uniform(-max_rotation, max_rotation)
+        shift = rng.normal(0, translation_std, 3)
+        moved = boxes[i].copy()
+        moved[:3] += shift
+        moved[6] = limit_angle(moved[6] + angle)
+        others = np.delete(boxes, i, axis=0)
+        if len(others) and bev_iou(lidar_bev_rects(moved[None]), lidar_bev_rects(others)).max() > 0:
+            continue
+        mine = members[:, i]
+        centre = boxes[i, :2]
+        points[mine, :2] = rotate_z(points[mine, :2] - centre, angle) + centre + shift[:2]
+        points[mine, 2] += shift[2]
+        boxes[i] = moved
+    return points, boxes
+
+
+def global_scale(points, boxes, factor):
+    points, boxes = points.copy(), boxes.copy()
+    points[:, :3] *= factor
+    boxes[:, :6] *= factor
+    return points, boxes
+
+
+def global_rotation(points, boxes, angle):
+    points, boxes = points.copy(), boxes.copy()
+    points[:, :2] = rotate_z(points[:, :2], angle)
+    boxes[:, :2] = rotate_z(boxes[:, :2], angle)
+    boxes[:, 6] = limit_angle(boxes[:, 6] + angle)
+    return points, boxes
+
+
+def augment(points, boxes, rng, config):
+    a = config["augment"]
+    points, boxes = perturb_boxes(points, boxes, rng, a["box_rotation"], a["box_translation_std"])
+    points, boxes = global_scale(points, boxes, rng.uniform(*a["global_scale"]))
+    return global_rotation(points, boxes, rng.uniform(-a["global_rotation"], a["global_rotation"]))

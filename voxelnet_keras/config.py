@@ -1,0 +1,48 @@
+"""Configs are data: JSON files in configs/ (or any path), optionally based on another."""
+import json
+from pathlib import Path
+
+import numpy as np
+
+CONFIG_DIR = Path(__file__).parent / "configs"
+
+
+def _merge(base, override):
+    merged = dict(base)
+    for key, value in override.items():
+        merged[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return merged
+
+
+def load_config(name_or_path):
+    """A built-in config by name (`paper`, `small`, ...) or a JSON file; `base` names its parent."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = CONFIG_DIR / f"{name_or_path}.json"
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.json")))
+        raise FileNotFoundError(f"no VoxelNet config {name_or_path!r} (built-in: {known}; or a path to a .json)")
+    config = json.loads(path.read_text())
+    if "base" in config:
+        config = _merge(load_config(config.pop("base")), config)
+    return config
+
+
+def grid_shape(config):
+    """(D, H, W) voxels along (z, y, x)."""
+    r, v = config["point_range"], config["voxel_size"]
+    return tuple(int(round((r[a][1] - r[a][0]) / v[a])) for a in ("z", "y", "x"))
+
+
+def feature_shape(config):
+    """(H, W) of the RPN's output maps: half the voxel grid (VoxelNet Fig. 4)."""
+    _, h, w = grid_shape(config)
+    return h // 2, w // 2
+
+
+def range_min(config):
+    return np.array([config["point_range"][a][0] for a in ("x", "y", "z")], dtype=np.float32)
+
+
+def voxel_size(config):
+    return np.array([config["voxel_size"][a] for a in ("x", "y", "z")], dtype=np.float32)

@@ -1,0 +1,75 @@
+"""The input pipeline: read, FOV crop, augment, voxelise, targets; batched with tf.data."""
+import warnings
+
+import numpy as np
+
+import kitti
+
+from .anchors import make_anchors
+from .augment import augment
+from .targets import assign_targets
+from .voxelize import voxelize
+
+
+def finite_points(points, where):
+    ok = np.isfinite(points).all(1)
+    if not ok.all():
+        warnings.warn(f"{where}: dropped {int((~ok).sum())} points with NaN or infinite values")
+    return points[ok]
+
+
+def ground_truth(objects, calib, config):
+    """LiDAR boxes (G, 7) of the positive and ignored classes, and which are ignored."""
+    classes = config["classes"]
+    kept = [o for o in objects if o.type in classes["positive"] or o.type in classes["ignored"]]
+    boxes = kitti.camera_to_lidar_boxes(np.array([o.box3d for o in kept]).reshape(-1, 7), calib)
+    return boxes.astype(np.float32), np.array([o.type in classes["ignored"] for o in kept], bool)
+
+
+class FrameSource:
+    """Turns frame ids of one data root into model inputs and training targets."""
+
+    def __init__(self, root, config, augment=False, seed=0):
+        self.data = kitti.Dataset(root)
+        self.config = config
+        self.anchors = make_anchors(config)
+        self.flat_anchors = self.anchors.reshape(-1, 7)
+        self.augment = augment
+        self.seed = seed
+
+    def cloud(self, frame_id):
+        """FOV-cropped, finite points of a frame (paper 2.1) and its calibration and image shape."""
+        calib, shape = self.data.calib(frame_id), self.data.image_shape(frame_id)
+        points = finite_points(self.data.velodyne(frame_id), f"frame {frame_id}")
+        return points[kitti.fov_mask(points, calib, shape)], calib, shape
+
+    def example(self, frame_id, epoch=0):
+        rng = np.random.default_rng([self.seed, epoch, int(frame_id)])
+        points, calib, _ = self.cloud(frame_id)
+        objects = self.data.labels(frame_id) if self.data.has_labels(frame_id) else []
+        boxes, ignored = ground_truth(objects, calib, self.config)
+        if self.augment:
+            points, boxes = augment(points, boxes, rng, self.config)
+        voxels = voxelize(points, self.config, rng)
+        labels, residuals = assign_targets(self.flat_anchors, boxes, ignored, self.config)
+        return {**voxels, "labels": labels, "residuals": residuals}
+
+
+SIGNATURE = {"features": ((None, None, 7), "float32"), "coords": ((None, 3), "int32"),
+             "num_points": ((None,), "int32"), "labels": ((None,), "int8"), "residuals": ((None, 7), "float32")}
+
+
+def tf_dataset(source, ids, batch_size, shuffle=False, epoch=0):
+    """tf.data pipeline over `ids`; voxel counts are padded per batch (padding has 0 points)."""
+    import tensorflow as tf
+    T = source.config["max_points_per_voxel"]
+    order = np.random.default_rng([source.seed, epoch]).permutation(len(ids)) if shuffle else np.arange(len(ids))
+
+    def generate():
+        for i in order:
+            yield source.example(ids[i], epoch)
+
+    signature = {k: tf.TensorSpec((s[0], T, 7) if k == "features" else s, d) for k, (s, d) in SIGNATURE.items()}
+    ds = tf.data.Dataset.from_generator(generate, output_signature=signature)
+    padding = {k: tf.constant(-1 if k == "labels" else 0, d) for k, (_, d) in SIGNATURE.items()}
+    return ds.padded_batch(batch_size, padding_values=padding).prefetch(2)

@@ -1,0 +1,166 @@
+"""VoxelNet's layers in Keras 3 (TensorFlow backend), channels-last.
+
+Convolutions pad explicitly and symmetrically, as the paper writes them (Keras "same"
+with stride 2 pads 0 before and 1 after, which shifts every output cell). Their kernel
+gradients are computed as one matrix product per kernel offset, which is exact and avoids
+oneDNN's bf16 Conv3D weight-gradient kernels (they crash at the paper grid on AMX CPUs).
+"""
+import itertools
+
+import keras
+import tensorflow as tf
+from keras import layers
+
+
+class MaskedBatchNorm(layers.Layer):
+    """BatchNorm over the last axis whose statistics count only real points, not padding."""
+
+    def __init__(self, momentum=0.99, epsilon=1e-3, **kwargs):
+        super().__init__(**kwargs)
+        self.momentum, self.epsilon = momentum, epsilon
+
+    def build(self, input_shape):
+        c = input_shape[-1]
+        self.gamma = self.add_weight(shape=(c,), initializer="ones", name="gamma")
+        self.beta = self.add_weight(shape=(c,), initializer="zeros", name="beta")
+        self.moving_mean = self.add_weight(shape=(c,), initializer="zeros", trainable=False, name="moving_mean")
+        self.moving_var = self.add_weight(shape=(c,), initializer="ones", trainable=False, name="moving_var")
+
+    def call(self, x, mask, training=False):
+        x32 = tf.cast(x, tf.float32)
+        if training:
+            m = tf.cast(mask, tf.float32)
+            count = tf.maximum(tf.reduce_sum(m), 1.0)
+            axes = list(range(len(x.shape) - 1))
+            mean = tf.reduce_sum(x32 * m, axes) / count
+            var = tf.reduce_sum(tf.square(x32 - mean) * m, axes) / count
+            self.moving_mean.assign(self.momentum * tf.cast(self.moving_mean, tf.float32) + (1 - self.momentum) * mean)
+            self.moving_var.assign(self.momentum * tf.cast(self.moving_var, tf.float32) + (1 - self.momentum) * var)
+        else:
+            mean, var = tf.cast(self.moving_mean, tf.float32), tf.cast(self.moving_var, tf.float32)
+        gamma, beta = tf.cast(self.gamma, tf.float32), tf.cast(self.beta, tf.float32)
+        y = (x32 - mean) * tf.math.rsqrt(var + self.epsilon) * gamma + beta
+        return tf.cast(y, x.dtype)
+
+
+class VFE(layers.Layer):
+    """VFE(cin, cout): point-wise Linear(cin -> cout/2) + BN + ReLU, element-wise max over the
+    voxel's points, the max concatenated to every point (VoxelNet 2.1.1). Padding stays zero."""
+
+    def __init__(self, units, concat=True, **kwargs):
+        super().__init__(**kwargs)
+        self.concat = concat
+        self.linear = layers.Dense(units, use_bias=False)
+        self.bn = MaskedBatchNorm()
+
+    def call(self, x, mask, training=False):
+        h = tf.nn.relu(self.bn(self.linear(x), mask, training=training)) * tf.cast(mask, x.dtype)
+        pooled = tf.reduce_max(h, axis=2, keepdims=True)           # ReLU >= 0: zeros never win
+        if not self.concat:
+            return pooled[:, :, 0]
+        return tf.concat([h, tf.broadcast_to(pooled, tf.shape(h))], -1) * tf.cast(mask, x.dtype)
+
+
+def _conv_nd(x, kernel, strides):
+    """VALID convolution (2D or 3D) whose kernel gradient is one matmul per kernel offset."""
+    rank = len(kernel.shape) - 2
+    conv = tf.nn.conv3d if rank == 3 else tf.nn.conv2d
+    full_strides = [1, *strides, 1]
+
+    @tf.custom_gradient
+    def run(x, kernel):
+        y = conv(x, kernel, strides=full_strides, padding="VALID")
+
+        def grad(dy):
+            backprop = tf.raw_ops.Conv3DBackpropInputV2 if rank == 3 else tf.raw_ops.Conv2DBackpropInput
+            dx = backprop(input_sizes=tf.shape(x), filter=kernel, out_backprop=dy,
+                          strides=full_strides, padding="VALID")
+            out = tf.shape(dy)[1:1 + rank]
+            cin, cout = kernel.shape[-2], kernel.shape[-1]
+            dy_flat = tf.reshape(dy, [-1, cout])
+            parts = []
+            for offset in itertools.product(*(range(k) for k in kernel.shape[:rank])):
+                begin = [0, *offset, 0]
+                end = [tf.shape(x)[0], *[o + (n - 1) * s + 1 for o, n, s in
+                                         zip(offset, tf.unstack(out), strides)], cin]
+                window = tf.strided_slice(x, begin, end, full_strides)
+                parts.append(tf.matmul(tf.reshape(window, [-1, cin]), dy_flat, transpose_a=True))
+            dk = tf.reshape(tf.stack(parts), kernel.shape)
+            return dx, tf.cast(dk, kernel.dtype)
+
+        return y, grad
+
+    return run(x, kernel)
+
+
+class ConvBNReLU(layers.Layer):
+    """Conv(cout, k=3, stride, symmetric pad) + BatchNorm + ReLU, 2D or 3D."""
+
+    def __init__(self, filters, strides, padding, **kwargs):
+        super().__init__(**kwargs)
+        self.filters, self.strides, self.padding = filters, tuple(strides), tuple(padding)
+        self.bn = layers.BatchNormalization(epsilon=1e-3, momentum=0.99)
+
+    def build(self, input_shape):
+        rank = len(self.strides)
+        self.kernel = self.add_weight(shape=(3,) * rank + (input_shape[-1], self.filters),
+                                      initializer="he_normal", name="kernel")
+
+    def call(self, x, training=False):
+        pads = [[0, 0], *[[p, p] for p in self.padding], [0, 0]]
+        y = _conv_nd(tf.pad(x, pads), tf.cast(self.kernel, x.dtype), self.strides)
+        return tf.nn.relu(self.bn(y, training=training))
+
+
+class PatchDeconvBNReLU(layers.Layer):
+    """Transposed convolution with kernel == stride and no padding (each input cell paints its
+    own k x k patch), as one matmul and depth_to_space; then BatchNorm + ReLU."""
+
+    def __init__(self, filters, stride, **kwargs):
+        super().__init__(**kwargs)
+        self.filters, self.stride = filters, stride
+        self.linear = layers.Dense(filters * stride * stride, use_bias=False)
+        self.bn = layers.BatchNormalization(epsilon=1e-3, momentum=0.99)
+
+    def call(self, x, training=False):
+        y = tf.nn.depth_to_space(self.linear(x), self.stride)
+        return tf.nn.relu(self.bn(y, training=training))
+
+
+class SparseConv3DBNReLU(layers.Layer):
+    """The first middle layer, Conv3D(cin -> cout, 3, stride (2,1,1), pad (1,1,1)), applied to
+    the sparse voxel features before they are scattered: every voxel adds feature @ W[k] to the
+    27 output cells it reaches. The result equals the dense Conv3D of the scattered grid, at
+    about 1% of its cost, and needs no Conv3D kernel gradient. BatchNorm + ReLU follow."""
+
+    def __init__(self, filters, grid, strides=(2, 1, 1), padding=(1, 1, 1), **kwargs):
+        super().__init__(**kwargs)
+        self.filters, self.grid, self.strides, self.padding = filters, tuple(grid), strides, padding
+        self.out_grid = tuple((g + 2 * p - 3) // s + 1 for g, p, s in zip(grid, padding, strides))
+        self.bn = layers.BatchNormalization(epsilon=1e-3, momentum=0.99)
+
+    def build(self, input_shape):
+        self.kernel = self.add_weight(shape=(3, 3, 3, input_shape[-1], self.filters),
+                                      initializer="he_normal", name="kernel")
+
+    def scatter_indices(self, coords, voxel_mask):
+        """(B, K, 27, 4) output cell [b, z, y, x] of each voxel and kernel offset, and validity."""
+        offsets = tf.constant(list(itertools.product(range(3), repeat=3)), tf.int32)   # (27, 3)
+        shifted = coords[:, :, None, :] + tf.constant(self.padding, tf.int32) - offsets  # (B, K, 27, 3)
+        strides = tf.constant(self.strides, tf.int32)
+        out = shifted // strides
+        valid = tf.reduce_all((shifted % strides == 0) & (out >= 0) & (out < tf.constant(self.out_grid)), -1)
+        valid &= voxel_mask[:, :, None]
+        batch = tf.broadcast_to(tf.range(tf.shape(coords)[0])[:, None, None, None],
+                                tf.concat([tf.shape(out)[:3], [1]], 0))
+        return tf.concat([batch, out], -1), valid
+
+    def call(self, features, coords, voxel_mask, training=False):
+        cin = features.shape[-1]
+        kernel = tf.cast(tf.reshape(tf.transpose(self.kernel, [3, 0, 1, 2, 4]), [cin, 27 * self.filters]),
+                         features.dtype)
+        contrib = tf.reshape(tf.matmul(features, kernel), tf.concat([tf.shape(features)[:2], [27, self.filters]], 0))
+        index, valid = self.scatter_indices(coords, voxel_mask)
+        shape = tf.concat([[tf.shape(features)[0]], self.out_grid, [self.filters]], 0)
+        dense = tf.scatter_nd(tf.boolean_mask(index, valid), tf.boolean_mask(contrib, valid), shape)
+        return tf.nn.relu(self.bn(dense, training=training))

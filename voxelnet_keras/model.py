@@ -1,0 +1,100 @@
+"""VoxelNet (Zhou & Tuzel 2018, Fig. 2): feature learning network, convolutional middle
+layers, region proposal network. Inputs are padded voxel batches; outputs the score map
+(B, H/2, W/2, A) as logits and the regression map (B, H/2, W/2, 7A)."""
+import keras
+import tensorflow as tf
+from keras import layers
+
+from .config import grid_shape
+from .layers import VFE, ConvBNReLU, MaskedBatchNorm, PatchDeconvBNReLU, SparseConv3DBNReLU
+
+
+class FeatureNet(layers.Layer):
+    """VFE-1(7, 32), VFE-2(32, 128), FC(128 -> 128) + BN + ReLU, max over points (2.1.1)."""
+
+    def __init__(self, channels, **kwargs):
+        super().__init__(**kwargs)
+        self.vfes = [VFE(c // 2) for c in channels]
+        self.fc = layers.Dense(channels[-1], use_bias=False)
+        self.bn = MaskedBatchNorm()
+
+    def call(self, features, point_mask, training=False):
+        mask = point_mask[..., None]
+        x = features
+        for vfe in self.vfes:
+            x = vfe(x, mask, training=training)
+        x = tf.nn.relu(self.bn(self.fc(x), mask, training=training)) * tf.cast(mask, x.dtype)
+        return tf.reduce_max(x, axis=2)                                   # (B, K, C)
+
+
+class MiddleLayers(layers.Layer):
+    """Conv3D(128, 64, 3, (2,1,1), (1,1,1)); Conv3D(64, 64, 3, 1, (0,1,1)); Conv3D(64, 64, 3,
+    (2,1,1), (1,1,1)); each + BN + ReLU; then (D, C) folded into channels (2.1.2)."""
+
+    def __init__(self, channels, grid, **kwargs):
+        super().__init__(**kwargs)
+        self.first = SparseConv3DBNReLU(channels[0], grid)
+        self.rest = [ConvBNReLU(channels[1], (1, 1, 1), (0, 1, 1)),
+                     ConvBNReLU(channels[2], (2, 1, 1), (1, 1, 1))]
+
+    def call(self, voxel_features, coords, voxel_mask, training=False):
+        x = self.first(voxel_features, coords, voxel_mask, training=training)
+        for conv in self.rest:
+            x = conv(x, training=training)
+        b, d, h, w, c = (tf.shape(x)[i] for i in range(5))
+        x = tf.transpose(x, [0, 2, 3, 1, 4])                               # (B, H, W, D, C)
+        return tf.reshape(x, [b, h, w, x.shape[3] * x.shape[4]])
+
+
+class RPN(layers.Layer):
+    """Three blocks (a stride-2 conv, then stride-1 convs), each up-sampled to half the input
+    and concatenated; 1x1 convs give the score and regression maps (Fig. 4)."""
+
+    def __init__(self, blocks, up_channels, anchors_per_cell, **kwargs):
+        super().__init__(**kwargs)
+        self.blocks = [[ConvBNReLU(c, (2, 2), (1, 1))] + [ConvBNReLU(c, (1, 1), (1, 1)) for _ in range(n - 1)]
+                       for c, n in blocks]
+        # Deconv(3, s1, p1) is a 3x3 'same' convolution; the others paint k x k patches.
+        self.ups = [ConvBNReLU(up_channels, (1, 1), (1, 1)), PatchDeconvBNReLU(up_channels, 2),
+                    PatchDeconvBNReLU(up_channels, 4)]
+        self.score = layers.Conv2D(anchors_per_cell, 1, dtype="float32", name="score")
+        self.regression = layers.Conv2D(7 * anchors_per_cell, 1, dtype="float32", name="regression",
+                                        kernel_initializer=keras.initializers.RandomNormal(stddev=0.001))
+
+    def call(self, x, training=False):
+        outputs = []
+        for block, up in zip(self.blocks, self.ups):
+            for conv in block:
+                x = conv(x, training=training)
+            outputs.append(up(x, training=training))
+        x = tf.concat(outputs, -1)
+        return self.score(x), self.regression(x)
+
+
+class VoxelNet(keras.Model):
+    def __init__(self, config, **kwargs):
+        super().__init__(**kwargs)
+        self.config = config
+        anchors_per_cell = len(config["anchor"]["yaws_deg"])
+        self.feature_net = FeatureNet(config["vfe_channels"])
+        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config))
+        self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell)
+
+    def call(self, inputs, training=False):
+        features, coords, num_points = inputs["features"], inputs["coords"], inputs["num_points"]
+        T = features.shape[2]
+        point_mask = tf.range(T)[None, None, :] < num_points[..., None]    # (B, K, T)
+        voxel_mask = num_points > 0
+        features = tf.cast(features, self.compute_dtype)
+        voxel_features = self.feature_net(features, point_mask, training=training)
+        grid = self.middle(voxel_features, coords, voxel_mask, training=training)
+        return self.rpn(grid, training=training)
+
+
+def build_model(config, batch_size=1, voxels=64):
+    """A built VoxelNet (weights created by one call on an empty batch)."""
+    model = VoxelNet(config)
+    T = config["max_points_per_voxel"]
+    model({"features": tf.zeros((batch_size, voxels, T, 7)), "coords": tf.zeros((batch_size, voxels, 3), tf.int32),
+           "num_points": tf.zeros((batch_size, voxels), tf.int32)})
+    return model

@@ -1,0 +1,54 @@
+"""Score maps and regression maps -> boxes: decode, threshold, top-k, rotated BEV NMS, KITTI."""
+import numpy as np
+
+import kitti
+from kitti.geometry import lidar_bev_rects
+from kitti.iou import bev_iou
+
+from .targets import decode
+
+
+def rotated_nms(boxes, scores, iou_threshold):
+    """Greedy NMS on BEV IoU of LiDAR boxes; indices kept, best first."""
+    order = np.argsort(-scores, kind="stable")
+    boxes, keep = boxes[order], []
+    suppressed = np.zeros(len(order), bool)
+    iou = bev_iou(lidar_bev_rects(boxes), lidar_bev_rects(boxes))
+    for i in range(len(order)):
+        if not suppressed[i]:
+            keep.append(order[i])
+            suppressed |= iou[i] > iou_threshold
+    return np.array(keep, dtype=np.int64)
+
+
+def sigmoid(x):
+    return 1 / (1 + np.exp(-x))
+
+
+def detect(score_logits, regression, anchors, config, score_threshold=None):
+    """One frame's maps (H, W, A) and (H, W, 7A) -> LiDAR boxes (M, 7) and scores (M,)."""
+    inf = config["inference"]
+    threshold = inf["score_threshold"] if score_threshold is None else score_threshold
+    flat_anchors = anchors.reshape(-1, 7)
+    scores = sigmoid(np.asarray(score_logits, np.float64).reshape(-1))
+    candidates = np.nonzero(scores >= threshold)[0]
+    candidates = candidates[np.argsort(-scores[candidates], kind="stable")[:inf["pre_nms_top_k"]]]
+    boxes = decode(np.asarray(regression, np.float64).reshape(-1, 7)[candidates], flat_anchors[candidates])
+    keep = rotated_nms(boxes, scores[candidates], inf["nms_iou"])[:inf["max_detections"]]
+    return boxes[keep], scores[candidates][keep]
+
+
+def to_kitti_objects(lidar_boxes, scores, calib, image_shape, name="Object"):
+    """LiDAR boxes -> KITTI result objects: camera box, projected image-clipped 2D box, alpha.
+    Boxes that do not project into the image (behind the camera) are left out."""
+    camera = kitti.lidar_to_camera_boxes(lidar_boxes, calib)
+    box2d = kitti.box2d_from_corners(kitti.box3d_corners(camera), calib, image_shape)
+    alpha = kitti.observation_angle(camera)
+    objects = []
+    for box, b2d, a, s in zip(camera, box2d, alpha, scores):
+        if np.isnan(b2d).any():
+            continue
+        x, y, z, h, w, l, ry = box
+        objects.append(kitti.Object3D(name, 0.0, 0, float(a), tuple(float(v) for v in b2d), h, w, l, x, y, z,
+                                      float(ry), float(s)))
+    return objects

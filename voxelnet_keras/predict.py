@@ -1,0 +1,116 @@
+"""Run a trained VoxelNet over a split and write KITTI result files (type `Object`).
+
+python -m voxelnet_keras.predict --weights W --config paper --data-root R --split S --out DIR
+    [--score-threshold X] [--precision fp32|bf16|fp16]
+"""
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
+import numpy as np
+
+STAGES = ("load", "fov", "voxelize", "network", "postprocess")
+
+
+class Detector:
+    """A VoxelNet with its config and anchors: LiDAR cloud -> KITTI objects, timed by stage."""
+
+    def __init__(self, config, weights, precision="fp32"):
+        import tensorflow as tf
+        from .anchors import make_anchors
+        from .model import build_model
+        from .precision import set_precision
+        set_precision(precision)
+        self.tf = tf
+        self.config = config
+        self.anchors = make_anchors(config)
+        self.model = build_model(config)
+        weights = Path(weights)
+        if not weights.is_file():
+            raise FileNotFoundError(f"VoxelNet weights {weights} not found "
+                                    "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
+        try:
+            self.model.load_weights(weights)
+        except Exception as err:  # h5py and Keras raise many types for a bad file
+            raise ValueError(f"cannot load VoxelNet weights {weights} for config {config['name']!r}: {err}") from None
+        self.forward = tf.function(lambda inputs: self.model(inputs, training=False), reduce_retracing=True)
+
+    def detect_points(self, points, calib, image_shape, score_threshold=None, timing=None):
+        """FOV-cropped points -> (LiDAR boxes, scores, KITTI objects)."""
+        from .postprocess import detect, to_kitti_objects
+        from .voxelize import voxelize
+        timing = {} if timing is None else timing
+        t = time.perf_counter()
+        voxels = voxelize(points, self.config)
+        timing["voxelize"] = time.perf_counter() - t
+        t = time.perf_counter()
+        if len(voxels["coords"]) == 0:
+            timing["network"] = timing["postprocess"] = 0.0
+            return np.zeros((0, 7)), np.zeros(0), []
+        inputs = {k: self.tf.constant(v[None]) for k, v in voxels.items()}
+        score, regression = self.forward(inputs)
+        score, regression = score[0].numpy(), regression[0].numpy()
+        timing["network"] = time.perf_counter() - t
+        t = time.perf_counter()
+        boxes, scores = detect(score, regression, self.anchors, self.config, score_threshold)
+        objects = to_kitti_objects(boxes, scores, calib, image_shape)
+        timing["postprocess"] = time.perf_counter() - t
+        return boxes, scores, objects
+
+    def detect_frame(self, source, frame_id, score_threshold=None, timing=None):
+        import kitti
+        from .data import finite_points
+        timing = {} if timing is None else timing
+        t = time.perf_counter()
+        calib, shape = source.data.calib(frame_id), source.data.image_shape(frame_id)
+        points = finite_points(source.data.velodyne(frame_id), f"frame {frame_id}")
+        timing["load"] = time.perf_counter() - t
+        t = time.perf_counter()
+        points = points[kitti.fov_mask(points, calib, shape)]
+        timing["fov"] = time.perf_counter() - t
+        return self.detect_points(points, calib, shape, score_threshold, timing)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--weights", required=True)
+    p.add_argument("--config", default="paper")
+    p.add_argument("--data-root", required=True)
+    p.add_argument("--split", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--score-threshold", type=float)
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
+    args = p.parse_args(argv)
+    import kitti
+    from .config import load_config
+    from .data import FrameSource
+    try:
+        config = load_config(args.config)
+        source = FrameSource(args.data_root, config)
+        ids = source.data.ids(args.split)
+        detector = Detector(config, args.weights, args.precision)
+    except (FileNotFoundError, ValueError) as err:
+        sys.exit(f"error: {err}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    totals = {s: [] for s in STAGES}
+    for frame_id in ids:
+        timing = {}
+        _, _, objects = detector.detect_frame(source, frame_id, args.score_threshold, timing)
+        kitti.write_labels(out / f"{frame_id}.txt", objects)
+        for s in STAGES:
+            totals[s].append(timing.get(s, 0.0))
+        print(f"{frame_id}: {len(objects)} detections")
+    skip = 1 if len(ids) > 1 else 0  # the first frame traces the graph
+    print("median ms per frame (first frame excluded): " + ", ".join(
+        f"{s} {1000 * np.median(v[skip:]):.1f}" for s, v in totals.items()) +
+        f", total {1000 * np.median(np.sum([v[skip:] for v in totals.values()], 0)):.1f}")
+    print(f"wrote {len(ids)} result files to {out}")
+
+
+if __name__ == "__main__":
+    main()
