@@ -13,7 +13,7 @@ from keras import layers
 
 
 class MaskedBatchNorm(layers.Layer):
-    """BatchNorm over the last axis whose statistics count only real points, not padding."""
+    """BatchNorm over the last axis, statistics in float32 (optionally over masked entries only)."""
 
     def __init__(self, momentum=0.99, epsilon=1e-3, **kwargs):
         super().__init__(**kwargs)
@@ -26,10 +26,10 @@ class MaskedBatchNorm(layers.Layer):
         self.moving_mean = self.add_weight(shape=(c,), initializer="zeros", trainable=False, name="moving_mean")
         self.moving_var = self.add_weight(shape=(c,), initializer="ones", trainable=False, name="moving_var")
 
-    def call(self, x, mask, training=False):
+    def call(self, x, mask=None, training=False):
         x32 = tf.cast(x, tf.float32)
         if training:
-            m = tf.cast(mask, tf.float32)
+            m = tf.ones_like(x32[..., :1]) if mask is None else tf.cast(mask, tf.float32)
             count = tf.maximum(tf.reduce_sum(m), 1.0)
             axes = list(range(len(x.shape) - 1))
             mean = tf.reduce_sum(x32 * m, axes) / count
@@ -45,7 +45,8 @@ class MaskedBatchNorm(layers.Layer):
 
 class VFE(layers.Layer):
     """VFE(cin, cout): point-wise Linear(cin -> cout/2) + BN + ReLU, element-wise max over the
-    voxel's points, the max concatenated to every point (VoxelNet 2.1.1). Padding stays zero."""
+    voxel's points, the max concatenated to every point (VoxelNet 2.1.1). Works on the flat
+    list of real points (`voxel_of`: each point's voxel), so padding costs nothing."""
 
     def __init__(self, units, concat=True, **kwargs):
         super().__init__(**kwargs)
@@ -53,16 +54,44 @@ class VFE(layers.Layer):
         self.linear = layers.Dense(units, use_bias=False)
         self.bn = MaskedBatchNorm()
 
-    def call(self, x, mask, training=False):
-        h = tf.nn.relu(self.bn(self.linear(x), mask, training=training)) * tf.cast(mask, x.dtype)
-        pooled = tf.reduce_max(h, axis=2, keepdims=True)           # ReLU >= 0: zeros never win
+    def call(self, points, voxel_of, n_voxels, training=False):
+        h = tf.nn.relu(self.bn(self.linear(points), training=training))
+        pooled = tf.math.unsorted_segment_max(h, voxel_of, n_voxels)   # every voxel has a point
         if not self.concat:
-            return pooled[:, :, 0]
-        return tf.concat([h, tf.broadcast_to(pooled, tf.shape(h))], -1) * tf.cast(mask, x.dtype)
+            return pooled
+        return tf.concat([h, tf.gather(pooled, voxel_of)], -1)
+
+
+def _kernel_gradient(x, dy, kernel_shape, strides):
+    """dW[k] = sum over output cells o of x[o * stride + k] (outer) dy[o]: one matmul per 2D
+    offset; in 3D the three depth offsets are stacked along channels first (a third of the
+    reads of a matmul per 3D offset, and no strided slice per offset)."""
+    rank = len(strides)
+    cin, cout = kernel_shape[-2], kernel_shape[-1]
+    out = tf.shape(dy)[1:1 + rank]
+    dy_flat = tf.reshape(dy, [-1, cout])
+    if rank == 3:
+        kz = kernel_shape[0]
+        x = tf.concat([tf.strided_slice(x, [0, o, 0, 0, 0], [tf.shape(x)[0], o + (out[0] - 1) * strides[0] + 1,
+                                                            tf.shape(x)[2], tf.shape(x)[3], cin],
+                                        [1, strides[0], 1, 1, 1]) for o in range(kz)], -1)
+        plane_strides, plane_out, plane_kernel = strides[1:], out[1:], kernel_shape[1:3]
+        channels = kz * cin
+    else:
+        plane_strides, plane_out, plane_kernel, channels = strides, out, kernel_shape[:2], cin
+    parts = []
+    for oy, ox in itertools.product(range(plane_kernel[0]), range(plane_kernel[1])):
+        window = x[..., oy:oy + (plane_out[0] - 1) * plane_strides[0] + 1:plane_strides[0],
+                   ox:ox + (plane_out[1] - 1) * plane_strides[1] + 1:plane_strides[1], :]
+        parts.append(tf.matmul(tf.reshape(window, [-1, channels]), dy_flat, transpose_a=True))
+    grads = tf.stack(parts)                                         # (ky*kx, [kz*]cin, cout)
+    if rank == 3:
+        grads = tf.transpose(tf.reshape(grads, [plane_kernel[0], plane_kernel[1], kz, cin, cout]), [2, 0, 1, 3, 4])
+    return tf.reshape(grads, kernel_shape)
 
 
 def _conv_nd(x, kernel, strides):
-    """VALID convolution (2D or 3D) whose kernel gradient is one matmul per kernel offset."""
+    """VALID convolution (2D or 3D) whose kernel gradient is computed by matmuls (above)."""
     rank = len(kernel.shape) - 2
     conv = tf.nn.conv3d if rank == 3 else tf.nn.conv2d
     full_strides = [1, *strides, 1]
@@ -75,18 +104,7 @@ def _conv_nd(x, kernel, strides):
             backprop = tf.raw_ops.Conv3DBackpropInputV2 if rank == 3 else tf.raw_ops.Conv2DBackpropInput
             dx = backprop(input_sizes=tf.shape(x), filter=kernel, out_backprop=dy,
                           strides=full_strides, padding="VALID")
-            out = tf.shape(dy)[1:1 + rank]
-            cin, cout = kernel.shape[-2], kernel.shape[-1]
-            dy_flat = tf.reshape(dy, [-1, cout])
-            parts = []
-            for offset in itertools.product(*(range(k) for k in kernel.shape[:rank])):
-                begin = [0, *offset, 0]
-                end = [tf.shape(x)[0], *[o + (n - 1) * s + 1 for o, n, s in
-                                         zip(offset, tf.unstack(out), strides)], cin]
-                window = tf.strided_slice(x, begin, end, full_strides)
-                parts.append(tf.matmul(tf.reshape(window, [-1, cin]), dy_flat, transpose_a=True))
-            dk = tf.reshape(tf.stack(parts), kernel.shape)
-            return dx, tf.cast(dk, kernel.dtype)
+            return dx, tf.cast(_kernel_gradient(x, dy, kernel.shape, strides), kernel.dtype)
 
         return y, grad
 
@@ -156,11 +174,14 @@ class SparseConv3DBNReLU(layers.Layer):
         return tf.concat([batch, out], -1), valid
 
     def call(self, features, coords, voxel_mask, training=False):
+        return tf.nn.relu(self.bn(self.convolve(features, coords, voxel_mask), training=training))
+
+    def convolve(self, features, coords, voxel_mask):
+        """The convolution alone: (B, K, cin) voxel features -> dense (B, D', H, W, cout)."""
         cin = features.shape[-1]
         kernel = tf.cast(tf.reshape(tf.transpose(self.kernel, [3, 0, 1, 2, 4]), [cin, 27 * self.filters]),
                          features.dtype)
         contrib = tf.reshape(tf.matmul(features, kernel), tf.concat([tf.shape(features)[:2], [27, self.filters]], 0))
         index, valid = self.scatter_indices(coords, voxel_mask)
         shape = tf.concat([[tf.shape(features)[0]], self.out_grid, [self.filters]], 0)
-        dense = tf.scatter_nd(tf.boolean_mask(index, valid), tf.boolean_mask(contrib, valid), shape)
-        return tf.nn.relu(self.bn(dense, training=training))
+        return tf.scatter_nd(tf.boolean_mask(index, valid), tf.boolean_mask(contrib, valid), shape)

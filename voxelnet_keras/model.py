@@ -19,12 +19,18 @@ class FeatureNet(layers.Layer):
         self.bn = MaskedBatchNorm()
 
     def call(self, features, point_mask, training=False):
-        mask = point_mask[..., None]
-        x = features
+        """features (B, K, T, 7) with point_mask (B, K, T) -> (B, K, C); empty voxels give 0."""
+        index = tf.where(point_mask)                                      # (P, 3): b, k, t
+        points = tf.gather_nd(features, index)
+        B, K = tf.shape(features)[0], tf.shape(features)[1]
+        voxel_of = tf.cast(index[:, 0], tf.int32) * K + tf.cast(index[:, 1], tf.int32)
+        x = points
         for vfe in self.vfes:
-            x = vfe(x, mask, training=training)
-        x = tf.nn.relu(self.bn(self.fc(x), mask, training=training)) * tf.cast(mask, x.dtype)
-        return tf.reduce_max(x, axis=2)                                   # (B, K, C)
+            x = vfe(x, voxel_of, B * K, training=training)
+        x = tf.nn.relu(self.bn(self.fc(x), training=training))
+        pooled = tf.math.unsorted_segment_max(x, voxel_of, B * K)
+        pooled = tf.where(tf.reshape(tf.reduce_any(point_mask, -1), [-1, 1]), pooled, tf.zeros_like(pooled))
+        return tf.reshape(pooled, [B, K, x.shape[-1]])
 
 
 class MiddleLayers(layers.Layer):

@@ -1,0 +1,152 @@
+"""VoxelNet's numpy side: voxels, anchors, targets, residuals, augmentation, NMS."""
+import warnings
+
+import numpy as np
+import pytest
+
+import kitti
+from voxelnet_keras.anchors import make_anchors
+from voxelnet_keras.augment import augment, perturb_boxes
+from voxelnet_keras.config import grid_shape, load_config
+from voxelnet_keras.data import FrameSource, finite_points, ground_truth
+from voxelnet_keras.postprocess import rotated_nms
+from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets, decode, encode
+from voxelnet_keras.voxelize import voxelize
+
+PAPER = load_config("paper")
+
+
+def fov_cloud(sample, frame):
+    points, calib = sample.velodyne(frame), sample.calib(frame)
+    return points[kitti.fov_mask(points, calib, sample.image(frame).shape)]
+
+
+def brute_force_voxels(points, config):
+    """Per-point loop: voxel index -> its points, in order."""
+    lo = np.array([config["point_range"][a][0] for a in "xyz"], np.float32)
+    size = np.array([config["voxel_size"][a] for a in "xyz"], np.float32)
+    D, H, W = grid_shape(config)
+    voxels = {}
+    for p in points:
+        i = np.floor((p[:3] - lo) / size).astype(int)        # float32, as the voxeliser
+        if 0 <= i[0] < W and 0 <= i[1] < H and 0 <= i[2] < D:
+            voxels.setdefault((i[2], i[1], i[0]), []).append(p)
+    return voxels
+
+
+def test_voxelize_equals_brute_force_on_real_frames(sample):
+    for frame in ("000000", "000002"):
+        points = fov_cloud(sample, frame)
+        v = voxelize(points, PAPER, np.random.default_rng(0))
+        reference = brute_force_voxels(points, PAPER)
+        assert v["features"].shape == (len(reference), 45, 7)     # every non-empty voxel kept
+        assert v["coords"].dtype == np.int32 and v["features"].dtype == np.float32
+        for feats, coord, n in zip(v["features"], v["coords"], v["num_points"]):
+            mine = np.array(reference[tuple(coord)])
+            assert n == min(len(mine), 45)
+            kept = feats[:n, :4]
+            # The kept points are the voxel's own, without repetition; padding is zero.
+            assert len({tuple(p) for p in kept}) == n and all(tuple(p) in {tuple(q) for q in mine} for p in kept)
+            assert not feats[n:].any()
+            np.testing.assert_allclose(feats[:n, 4:], kept[:, :3] - kept[:, :3].mean(0), atol=1e-5)
+
+
+def test_voxels_over_t_are_sampled_at_random():
+    points = np.column_stack([np.full((100, 3), [10.05, 0.05, -0.9]) + np.random.default_rng(0).uniform(0, 0.1, (100, 3)),
+                              np.arange(100)]).astype(np.float32)
+    a = voxelize(points, PAPER, np.random.default_rng(1))
+    b = voxelize(points, PAPER, np.random.default_rng(2))
+    assert a["num_points"].tolist() == [45]
+    assert set(a["features"][0, :, 3]) != set(b["features"][0, :, 3])
+
+
+def test_literal_min_points_rule(sample):
+    literal = dict(PAPER, min_points_per_voxel=45)
+    counts = [len(voxelize(fov_cloud(sample, f), literal)["coords"]) for f in sample.ids("sample")]
+    assert max(counts) < 50      # the paper's literal "fewer than 45 points" drops nearly everything
+
+
+def test_anchor_count_and_placement():
+    anchors = make_anchors(PAPER)
+    assert anchors.shape == (200, 176, 2, 7) and anchors.reshape(-1, 7).shape[0] == 70_400
+    np.testing.assert_allclose(anchors[0, 0, 0], [0.2, -39.8, -0.8, 3.5, 1.5, 1.7, 0], atol=1e-5)
+    np.testing.assert_allclose(anchors[-1, -1, 1], [70.2, 39.8, -0.8, 3.5, 1.5, 1.7, np.pi / 2], atol=1e-5)
+    np.testing.assert_allclose(np.diff(anchors[0, :, 0, 0]), 0.4, atol=1e-5)
+
+
+def test_residuals_round_trip_and_equations():
+    anchors = make_anchors(PAPER).reshape(-1, 7)[:50].astype(np.float64)
+    rng = np.random.default_rng(0)
+    boxes = anchors + np.column_stack([rng.normal(0, 1, (50, 3)), np.zeros((50, 3)), rng.uniform(-1.5, 1.5, 50)])
+    boxes[:, 3:6] *= rng.uniform(0.3, 3, (50, 3))
+    residuals = encode(boxes, anchors)
+    d = np.sqrt(3.5 ** 2 + 1.5 ** 2)
+    np.testing.assert_allclose(residuals[:, 0], (boxes[:, 0] - anchors[:, 0]) / d)       # eq. 1.1
+    np.testing.assert_allclose(residuals[:, 2], (boxes[:, 2] - anchors[:, 2]) / d)       # eq. 1.3
+    np.testing.assert_allclose(residuals[:, 4], np.log(boxes[:, 4] / 1.5))               # eq. 1.5
+    np.testing.assert_allclose(decode(residuals, anchors), boxes, atol=1e-9)
+
+
+def test_target_assignment_on_hand_made_boxes():
+    anchors = make_anchors(PAPER).reshape(-1, 7)
+    on_anchor = anchors[1000].copy()                       # a car exactly on an anchor
+    shifted = anchors[20000].copy()
+    shifted[0] += 1.0                                      # 1 m along: IoU (2.5*1.5)/(2*5.25-3.75) = 0.56
+    misc = anchors[40000].copy()
+    ped = anchors[60000].copy()
+    ped[3:6] = [0.8, 0.6, 1.7]                             # far below 0.5 with every anchor
+    boxes = np.stack([on_anchor, shifted, misc, ped])
+    labels, residuals = assign_targets(anchors, boxes, np.array([False, False, True, False]), PAPER)
+    assert labels[1000] == POSITIVE and np.allclose(residuals[1000], 0)
+    assert labels[20000] == POSITIVE
+    assert labels[40000] == IGNORE                         # Misc: neither positive nor negative
+    # The pedestrian's best anchor (many tie: every anchor that holds it whole) is positive.
+    ped_iou = kitti.bev_iou(anchors[:, [0, 1, 3, 4, 6]], ped[None, [0, 1, 3, 4, 6]])[:, 0]
+    near_ped = ped_iou > 0
+    assert ped_iou.max() == pytest.approx(0.48 / 5.25, rel=1e-3)
+    assert (labels[near_ped] == POSITIVE).sum() == 1 and ped_iou[near_ped & (labels == POSITIVE)] == ped_iou.max()
+    far = np.linalg.norm(anchors[:, :2] - boxes[:, None, :2], axis=-1).min(0) > 6
+    assert np.all(labels[far] == NEGATIVE)
+    # Four cells (1.6 m) along: IoU 1.9*1.5 / (2*5.25 - 2.85) = 0.37, between 0.35 and 0.5: ignored.
+    assert labels[1008] == IGNORE
+    # The 90-degree twin on box 0's own cell: IoU 2.25 / 8.25 = 0.27, negative.
+    assert labels[1001] == NEGATIVE
+    no_boxes, _ = assign_targets(anchors, np.zeros((0, 7)), np.zeros(0, bool), PAPER)
+    assert np.all(no_boxes == NEGATIVE)                    # a frame without labels: all negative
+
+
+def test_augmentation_keeps_points_in_boxes_and_reverts_collisions(sample):
+    source = FrameSource(sample.root, PAPER)
+    points, calib, _ = source.cloud("000001")
+    boxes, _ = ground_truth(sample.labels("000001"), calib, PAPER)
+    before = kitti.points_in_lidar_boxes(points, boxes).sum(0)
+    for seed in range(5):
+        p, b = augment(points, boxes, np.random.default_rng(seed), PAPER)
+        after = kitti.points_in_lidar_boxes(p, b).sum(0)
+        assert np.all(after >= before)                     # every box keeps its points
+    # Two boxes side by side: any shift of one makes them overlap, so it is put back.
+    twins = np.array([[10, 0, -1, 4, 2, 1.5, 0], [10, 2.0001, -1, 4, 2, 1.5, 0]], dtype=np.float64)
+    _, moved = perturb_boxes(np.zeros((0, 4), np.float32), twins, np.random.default_rng(0), 0.3, 1.0)
+    assert kitti.bev_iou(moved[:1, [0, 1, 3, 4, 6]], moved[1:, [0, 1, 3, 4, 6]])[0, 0] == 0
+    assert (moved != twins).any(1).sum() <= 1
+
+
+def test_nms_on_known_overlaps():
+    boxes = np.array([[0, 0, 0, 4, 2, 1.5, 0], [0.2, 0, 0, 4, 2, 1.5, 0], [10, 0, 0, 4, 2, 1.5, 0],
+                      [0, 0, 0, 4, 2, 1.5, np.pi / 2]])
+    scores = np.array([0.9, 0.95, 0.5, 0.8])
+    assert rotated_nms(boxes, scores, 0.5).tolist() == [1, 3, 2]   # box 0 overlaps box 1 by 0.9
+    assert rotated_nms(boxes, scores, 0.1).tolist() == [1, 2]      # the crossed box overlaps 1/3
+
+
+def test_non_finite_points_are_dropped_with_a_warning():
+    points = np.array([[1, 2, 0, 0.5], [np.nan, 0, 0, 0], [1, np.inf, 0, 0]], np.float32)
+    with pytest.warns(UserWarning, match="dropped 2 points"):
+        assert len(finite_points(points, "frame 000001")) == 1
+
+
+def test_empty_cloud_gives_no_voxels():
+    v = voxelize(np.zeros((0, 4), np.float32), PAPER)
+    assert v["features"].shape == (0, 45, 7)
+    v = voxelize(np.array([[-5, 0, 0, 1]], np.float32), PAPER)       # behind: out of range
+    assert len(v["coords"]) == 0
