@@ -1,4 +1,6 @@
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -27,3 +29,53 @@ def synth_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("synth")
     synth.generate(root, 10, seed=7)
     return root
+
+
+@pytest.fixture(scope="session")
+def digits_folder(tmp_path_factory):
+    """Real images, offline: scikit-learn's 8x8 scans of handwritten digits (5 classes x 60),
+    enlarged to 32x32, as an ImageNet-style folder."""
+    import cv2
+    import numpy as np
+    from sklearn.datasets import load_digits
+    root = tmp_path_factory.mktemp("digits")
+    digits = load_digits()
+    for label in range(5):
+        (root / f"digit{label}").mkdir()
+        images = digits.images[digits.target == label][:60]
+        for k, img in enumerate(images):
+            big = cv2.resize((img * 255 / 16).astype(np.uint8), (32, 32), interpolation=cv2.INTER_NEAREST)
+            cv2.imwrite(str(root / f"digit{label}" / f"{k:03d}.png"), np.dstack([big] * 3))
+    return root
+
+
+def run_module(*args, timeout=900):
+    """python -m MODULE ARGS in a subprocess from the repository root (a crash fails one test)."""
+    env = dict(os.environ, TF_CPP_MIN_LOG_LEVEL="2")
+    return subprocess.run([sys.executable, "-m", *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+@pytest.fixture(scope="session")
+def small_run(sample_root, tmp_path_factory):
+    """The `small` VoxelNet trained for 8 epochs on the six real sample frames."""
+    out = tmp_path_factory.mktemp("voxelnet") / "run"
+    proc = run_module("voxelnet_keras.train", "--config", "small", "--data-root", str(sample_root), "--split",
+                      "sample", "--val-split", "sample", "--out", str(out), "--epochs", "8", "--batch-size", "2",
+                      "--no-augment")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+@pytest.fixture(scope="session")
+def sample_classifier(sample_root, tmp_path_factory):
+    """A ResNet-18 (random start) trained on the crops of the six sample frames."""
+    crops = tmp_path_factory.mktemp("sample_crops")
+    assert run_module("resnet_fastai.crops", "--data-root", str(sample_root), "--split", "sample",
+                      "--out", str(crops)).returncode == 0
+    out = tmp_path_factory.mktemp("sample_classifier")
+    proc = run_module("resnet_fastai.train", "--crops", str(crops), "--out", str(out), "--arch", "resnet18",
+                      "--no-pretrained", "--stage1-epochs", "3", "--stage2-epochs", "1", "--bs", "4",
+                      "--presize", "48", "--size", "32", "--lr-find-iters", "10")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out

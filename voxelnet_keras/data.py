@@ -61,7 +61,7 @@ SIGNATURE = {"features": ((None, None, 7), "float32"), "coords": ((None, 3), "in
 
 def tf_dataset(source, ids, batch_size, shuffle=False, epoch=0):
     """tf.data pipeline over `ids`; voxel counts are padded per batch (padding has 0 points)."""
-    import tensorflow as tf
+    from .backend import tf
     T = source.config["max_points_per_voxel"]
     order = np.random.default_rng([source.seed, epoch]).permutation(len(ids)) if shuffle else np.arange(len(ids))
 

@@ -7,8 +7,8 @@ oneDNN's bf16 Conv3D weight-gradient kernels (they crash at the paper grid on AM
 """
 import itertools
 
+from .backend import tf
 import keras
-import tensorflow as tf
 from keras import layers
 
 

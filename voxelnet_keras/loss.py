@@ -1,5 +1,5 @@
 """VoxelNet's loss, paper eq. 1.8-1.10."""
-import tensorflow as tf
+from .backend import tf
 
 
 def smooth_l1(x, threshold=1.0):

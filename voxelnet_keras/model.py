@@ -1,8 +1,8 @@
 """VoxelNet (Zhou & Tuzel 2018, Fig. 2): feature learning network, convolutional middle
 layers, region proposal network. Inputs are padded voxel batches; outputs the score map
 (B, H/2, W/2, A) as logits and the regression map (B, H/2, W/2, 7A)."""
+from .backend import tf
 import keras
-import tensorflow as tf
 from keras import layers
 
 from .config import grid_shape

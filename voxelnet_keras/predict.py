@@ -20,7 +20,7 @@ class Detector:
     """A VoxelNet with its config and anchors: LiDAR cloud -> KITTI objects, timed by stage."""
 
     def __init__(self, config, weights, precision="fp32"):
-        import tensorflow as tf
+        from .backend import tf
         from .anchors import make_anchors
         from .model import build_model
         from .precision import set_precision
@@ -61,13 +61,14 @@ class Detector:
         timing["postprocess"] = time.perf_counter() - t
         return boxes, scores, objects
 
-    def detect_frame(self, source, frame_id, score_threshold=None, timing=None):
+    def detect_frame(self, data, frame_id, score_threshold=None, timing=None):
+        """One frame of a kitti.Dataset, read, FOV-cropped and detected."""
         import kitti
         from .data import finite_points
         timing = {} if timing is None else timing
         t = time.perf_counter()
-        calib, shape = source.data.calib(frame_id), source.data.image_shape(frame_id)
-        points = finite_points(source.data.velodyne(frame_id), f"frame {frame_id}")
+        calib, shape = data.calib(frame_id), data.image_shape(frame_id)
+        points = finite_points(data.velodyne(frame_id), f"frame {frame_id}")
         timing["load"] = time.perf_counter() - t
         t = time.perf_counter()
         points = points[kitti.fov_mask(points, calib, shape)]
@@ -87,11 +88,10 @@ def main(argv=None):
     args = p.parse_args(argv)
     import kitti
     from .config import load_config
-    from .data import FrameSource
     try:
         config = load_config(args.config)
-        source = FrameSource(args.data_root, config)
-        ids = source.data.ids(args.split)
+        data = kitti.Dataset(args.data_root)
+        ids = data.ids(args.split)
         detector = Detector(config, args.weights, args.precision)
     except (FileNotFoundError, ValueError) as err:
         sys.exit(f"error: {err}")
@@ -100,7 +100,7 @@ def main(argv=None):
     totals = {s: [] for s in STAGES}
     for frame_id in ids:
         timing = {}
-        _, _, objects = detector.detect_frame(source, frame_id, args.score_threshold, timing)
+        _, _, objects = detector.detect_frame(data, frame_id, args.score_threshold, timing)
         kitti.write_labels(out / f"{frame_id}.txt", objects)
         for s in STAGES:
             totals[s].append(timing.get(s, 0.0))

@@ -73,7 +73,7 @@ def prepare_run_dir(out, run_record, overwrite):
 def main(argv=None):
     args = parse_args(argv)
     import numpy as np
-    import tensorflow as tf
+    from .backend import tf
     import keras
 
     from .config import load_config

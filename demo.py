@@ -1,0 +1,49 @@
+"""`python fusion.py --demo`: synthetic KITTI and two small models, made on first use and cached.
+
+The first run writes 130 synthetic frames (kitti.synth), trains the `small` VoxelNet on their
+train split and a ResNet-18 (no download: random initialisation) on their crops, all on the
+CPU; later runs find everything in .cache/demo and go straight to the fusion.
+"""
+import json
+import shutil
+import time
+from pathlib import Path
+
+from kitti.io import write_text_atomic
+
+REPO = Path(__file__).resolve().parent
+CACHE = REPO / ".cache" / "demo"
+FRAMES = 130
+VOXELNET_ARGS = ["--config", "small", "--split", "train", "--epochs", "20", "--batch-size", "2", "--seed", "0"]
+CLASSIFIER_ARGS = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "6", "--stage1-lr", "3e-3",
+                   "--stage2-epochs", "2", "--stage2-lr", "1e-4:1e-3", "--presize", "96", "--size", "64",
+                   "--bs", "32", "--lr-find-iters", "30"]
+
+
+def prepare_demo(cache=CACHE):
+    """Paths of the demo's data root and weights, making whatever is missing."""
+    cache = Path(cache)
+    stamp = cache / "ready.json"
+    if stamp.is_file():
+        return {k: Path(v) for k, v in json.loads(stamp.read_text()).items() if k != "seconds"}
+    start = time.perf_counter()
+    data, voxelnet, crops, classifier = cache / "kitti", cache / "voxelnet", cache / "crops", cache / "classifier"
+    if not (data / "ImageSets" / "all.txt").is_file():
+        print(f"demo: writing {FRAMES} synthetic KITTI frames to {data}")
+        from kitti import synth
+        synth.generate(data, FRAMES, seed=0, progress=True)
+    if not (voxelnet / "voxelnet.weights.h5").is_file() or not (voxelnet / "done").is_file():
+        print("demo: training the small VoxelNet on the synthetic train split")
+        from voxelnet_keras import train
+        train.main(["--data-root", str(data), "--out", str(voxelnet), *VOXELNET_ARGS])
+        (voxelnet / "done").touch()
+    if not (classifier / "classifier.pth").is_file():
+        print("demo: cropping the synthetic train split and training a small classifier")
+        from resnet_fastai import crops as crop_tool, train as clf_train
+        shutil.rmtree(crops, ignore_errors=True)
+        crop_tool.make_crops(data, "train", crops, per_class=200, seed=0)
+        clf_train.main(["--crops", str(crops), "--out", str(classifier), *CLASSIFIER_ARGS])
+    paths = {"data_root": str(data), "voxelnet": str(voxelnet / "voxelnet.weights.h5"),
+             "classifier": str(classifier / "classifier.pth")}
+    write_text_atomic(stamp, json.dumps({**paths, "seconds": round(time.perf_counter() - start, 1)}, indent=2))
+    return {k: Path(v) for k, v in paths.items()}

@@ -1,0 +1,351 @@
+"""LiDAR + camera late fusion (paper abstract, 1.5): VoxelNet finds 3D boxes in the point cloud,
+each box is projected through the KITTI calibration into image_2, and the ResNet names the crop.
+
+    python fusion.py --frame 000123 [--data-root data/kitti] [--voxelnet-weights W]
+        [--classifier-weights C] [--out outputs] [--score-threshold X] [--precision fp32|bf16|fp16]
+    python fusion.py --split val --eval          # a whole split, scored with kitti.eval
+    python fusion.py --demo --frame 000123       # no KITTI, no weights: synthetic data, small models
+    python fusion.py --split val --low-light-study
+
+Exit status 2 with one line on stderr for bad input (missing weights, data root, frame, file).
+"""
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+warnings.filterwarnings("ignore", category=FutureWarning)      # torch.jit notices at fastai's import
+
+import numpy as np
+
+import kitti
+from kitti.io import write_text_atomic
+from resnet_fastai.crops import crop_box
+
+REPO = Path(__file__).resolve().parent
+DEFAULT_VOXELNET = Path("runs/voxelnet/voxelnet.weights.h5")
+DEFAULT_CLASSIFIER = Path("runs/classifier/classifier.pth")
+MIN_CROP_PIXELS = 8          # a projected box narrower or lower than this is too small to classify
+STAGES = ("load", "fov", "voxelize", "network", "postprocess", "project", "classify")
+DARKNESS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
+
+
+class UserError(Exception):
+    """Bad input: reported as one line on stderr, exit status 2."""
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--frame", help="six-digit KITTI frame id, e.g. 000123")
+    p.add_argument("--split", help="run every frame of ImageSets/<split>.txt (or a file of ids)")
+    p.add_argument("--data-root", default="data/kitti")
+    p.add_argument("--voxelnet-weights", default=str(DEFAULT_VOXELNET))
+    p.add_argument("--voxelnet-config", help="config name or path (default: config.json beside the weights, else paper)")
+    p.add_argument("--classifier-weights", default=str(DEFAULT_CLASSIFIER))
+    p.add_argument("--out", default="outputs")
+    p.add_argument("--score-threshold", type=float)
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
+    p.add_argument("--darken", type=float, default=1.0, metavar="GAMMA",
+                   help="darken the camera image (pixel^GAMMA) before classification; 1 = unchanged")
+    p.add_argument("--eval", action="store_true", help="with --split: score the fused results (OUT/eval.json)")
+    p.add_argument("--low-light-study", action="store_true", help="with --split: accuracy and AP against darkness")
+    p.add_argument("--demo", action="store_true", help="synthetic KITTI and small models, made on first use")
+    p.add_argument("--repeat", type=int, default=1, help="run the frame N times (timing)")
+    p.add_argument("--timing-json", help="write median ms per stage (after warm-up) here")
+    args = p.parse_args(argv)
+    if not args.frame and not args.split:
+        p.error("give --frame ID or --split NAME")
+    return args
+
+
+def darken(image, gamma):
+    """Low light: intensities to the power gamma (gamma > 1 is darker)."""
+    if gamma == 1.0:
+        return image
+    return (255.0 * (image.astype(np.float32) / 255.0) ** gamma).astype(np.uint8)
+
+
+class Fusion:
+    """The two trained networks and the projection between them."""
+
+    def __init__(self, voxelnet_weights, classifier_weights, config=None, precision="fp32"):
+        from voxelnet_keras.config import load_config
+        voxelnet_weights, classifier_weights = Path(voxelnet_weights), Path(classifier_weights)
+        if not voxelnet_weights.is_file():
+            raise UserError(f"VoxelNet weights {voxelnet_weights} not found: train them with "
+                            "`python -m voxelnet_keras.train --out runs/voxelnet ...`, pass --voxelnet-weights, "
+                            "or try `python fusion.py --demo --frame 000123`")
+        classifier_file = classifier_weights / "classifier.pth" if classifier_weights.is_dir() else classifier_weights
+        if not classifier_file.is_file():
+            raise UserError(f"classifier weights {classifier_file} not found: train them with "
+                            "`python -m resnet_fastai.train --out runs/classifier ...`, pass --classifier-weights, "
+                            "or try `python fusion.py --demo --frame 000123`")
+        beside = voxelnet_weights.with_name("config.json")
+        config = config or (str(beside) if beside.is_file() else "paper")
+        self.config = load_config(config)
+        share_gpu()
+        from voxelnet_keras.predict import Detector
+        from resnet_fastai import Classifier
+        try:
+            self.detector = Detector(self.config, voxelnet_weights, precision)
+            self.classifier = Classifier.load(classifier_file)
+        except (FileNotFoundError, ValueError) as err:
+            raise UserError(str(err)) from None
+
+    def run(self, data, frame_id, score_threshold=None, gamma=1.0):
+        """One frame -> (detections as dicts, timing in seconds by stage, the image)."""
+        timing = {}
+        lidar, scores, _ = self.detector.detect_frame(data, frame_id, score_threshold, timing)
+        t = time.perf_counter()
+        image = darken(data.image(frame_id), gamma)
+        detections, crops = project(lidar, scores, data.calib(frame_id), image)
+        timing["project"] = time.perf_counter() - t
+        t = time.perf_counter()
+        if crops:
+            names, probs = self.classifier.predict(crops)
+            for det in detections:
+                if "crop" in det:
+                    i = det.pop("crop")
+                    det["class"], det["probability"] = names[i], float(probs[i].max())
+                    det["class_probabilities"] = dict(zip(self.classifier.classes, map(float, probs[i])))
+        timing["classify"] = time.perf_counter() - t
+        return detections, timing, image
+
+
+def project(lidar, scores, calib, image):
+    """LiDAR boxes -> detections (camera box, image-clipped 2D box, alpha, or why not) and the
+    image crops the classifier will see; detection["crop"] indexes that list."""
+    camera = kitti.lidar_to_camera_boxes(lidar, calib)
+    box2d = kitti.box2d_from_corners(kitti.box3d_corners(camera), calib, image.shape)
+    alpha = kitti.observation_angle(camera)
+    detections, crops = [], []
+    for k in range(len(lidar)):
+        det = {"lidar_box": lidar[k].tolist(), "camera_box": camera[k].tolist(), "alpha": float(alpha[k]),
+               "voxelnet_score": float(scores[k]), "box2d": None, "class": None, "probability": None,
+               "class_probabilities": None, "unclassified_reason": None}
+        b = box2d[k]
+        if np.isnan(b).any() or b[2] - b[0] < 1 or b[3] - b[1] < 1:
+            det["unclassified_reason"] = "outside the image"
+        else:
+            det["box2d"] = b.tolist()
+            crop = crop_box(image, b)
+            if crop is None or min(crop.shape[:2]) < MIN_CROP_PIXELS:
+                size = "0x0" if crop is None else f"{crop.shape[1]}x{crop.shape[0]}"
+                det["unclassified_reason"] = f"too small to classify ({size} px)"
+            else:
+                det["crop"] = len(crops)
+                crops.append(crop)
+        detections.append(det)
+    return detections, crops
+
+
+def share_gpu():
+    """TensorFlow takes GPU memory as it needs it, so torch can run beside it."""
+    from voxelnet_keras.backend import tf
+    for gpu in tf.config.list_physical_devices("GPU"):
+        tf.config.experimental.set_memory_growth(gpu, True)
+
+
+def to_objects(detections):
+    """KITTI result lines: every detection with a 2D box; unclassified ones keep type Object."""
+    objects = []
+    for d in detections:
+        if d["box2d"] is None:
+            continue
+        x, y, z, h, w, l, ry = d["camera_box"]
+        objects.append(kitti.Object3D(d["class"] or "Object", 0.0, 0, d["alpha"], tuple(d["box2d"]), h, w, l, x, y, z,
+                                      ry, d["voxelnet_score"]))
+    return objects
+
+
+def draw_image(image, detections, calib, path):
+    import cv2
+    canvas = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    for d in detections:
+        if d["box2d"] is None:
+            continue
+        corners = kitti.box3d_corners(np.array([d["camera_box"]]))[0]
+        if np.any(corners[:, 2] < 0.1):
+            continue
+        uv = calib.rect_to_image(corners).astype(int)
+        colour = (0, 220, 0) if d["class"] else (0, 160, 255)
+        for a, b in kitti.geometry.BOX_EDGES:
+            cv2.line(canvas, tuple(uv[a]), tuple(uv[b]), colour, 2, cv2.LINE_AA)
+        label = f"{d['class']} {d['probability']:.2f}" if d["class"] else "unclassified"
+        x1, y1 = int(d["box2d"][0]), max(int(d["box2d"][1]) - 4, 10)
+        cv2.putText(canvas, label, (x1, y1), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
+    _write_png(path, canvas)
+
+
+def draw_bev(points, detections, config, path, scale=10):
+    import cv2
+    r = config["point_range"]
+    height, width = int((r["x"][1] - r["x"][0]) * scale), int((r["y"][1] - r["y"][0]) * scale)
+    canvas = np.zeros((height, width, 3), np.uint8)
+    row = (r["x"][1] - points[:, 0]) * scale
+    col = (r["y"][1] - points[:, 1]) * scale
+    ok = (row >= 0) & (row < height) & (col >= 0) & (col < width)
+    canvas[row[ok].astype(int), col[ok].astype(int)] = (200, 200, 200)
+    for d in detections:
+        corners = kitti.iou.rect_corners(np.array(d["lidar_box"])[[0, 1, 3, 4, 6]][None])[0]
+        poly = np.stack([(r["y"][1] - corners[:, 1]) * scale, (r["x"][1] - corners[:, 0]) * scale], -1).astype(np.int32)
+        colour = (0, 220, 0) if d["class"] else (0, 160, 255)
+        cv2.polylines(canvas, [poly], True, colour, 2, cv2.LINE_AA)
+        if d["class"]:
+            cv2.putText(canvas, d["class"], tuple(poly[0]), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
+    _write_png(path, canvas)
+
+
+def _write_png(path, bgr):
+    import cv2
+    ok, data = cv2.imencode(".png", bgr)
+    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
+    tmp.write_bytes(data.tobytes())
+    tmp.replace(path)
+
+
+def print_table(frame_id, detections, timing):
+    print(f"frame {frame_id}: {len(detections)} detection(s)" + ("" if detections else " - nothing found, "
+                                                                 "empty outputs written"))
+    if detections:
+        print(f"  {'class':<11} {'prob':>5} {'score':>6} {'x':>7} {'y':>7} {'z':>6}  2D box / note")
+    for d in detections:
+        x, y, z = d["lidar_box"][:3]
+        note = " ".join(f"{v:.0f}" for v in d["box2d"]) if d["box2d"] else ""
+        if d["unclassified_reason"]:
+            note += f" ({d['unclassified_reason']})"
+        prob = f"{d['probability']:.2f}" if d["probability"] is not None else "-"
+        print(f"  {d['class'] or '-':<11} {prob:>5} {d['voxelnet_score']:6.3f} {x:7.2f} {y:7.2f} {z:6.2f}  {note}")
+    print("  ms: " + ", ".join(f"{s} {1000 * timing.get(s, 0):.1f}" for s in STAGES) +
+          f", total {1000 * sum(timing.get(s, 0) for s in STAGES):.1f}")
+
+
+def fuse_frame(fusion, data, frame_id, out, args, quiet=False):
+    detections, timing, image = fusion.run(data, frame_id, args.score_threshold, args.darken)
+    kitti.write_labels(out / f"{frame_id}.txt", to_objects(detections))
+    write_text_atomic(out / f"{frame_id}.json", json.dumps({"frame": frame_id, "darken": args.darken,
+                                                            "detections": detections}, indent=2))
+    if not quiet:
+        calib = data.calib(frame_id)
+        draw_image(image, detections, calib, out / f"{frame_id}.png")
+        points = data.velodyne(frame_id)
+        points = points[kitti.fov_mask(points, calib, image.shape)]
+        draw_bev(points, detections, fusion.config, out / f"{frame_id}_bev.png")
+        print_table(frame_id, detections, timing)
+    return detections, timing
+
+
+def evaluate_split(data, ids, out):
+    from kitti.eval import evaluate_frames
+    gts = [data.labels(i) for i in ids]
+    dets = [kitti.read_labels(out / f"{i}.txt", need_score=True) for i in ids]
+    return {"official": evaluate_frames(gts, dets, "official"), "paper": evaluate_frames(gts, dets, "paper")}
+
+
+def ground_truth_accuracy(fusion, data, ids, gamma):
+    """The classifier alone on the labelled boxes of the five classes, darkened by gamma."""
+    crops, truth = [], []
+    for frame in ids:
+        image = darken(data.image(frame), gamma)
+        for o in data.labels(frame):
+            if o.type in fusion.classifier.classes:
+                crop = crop_box(image, o.box2d)
+                if crop is not None and min(crop.shape[:2]) >= MIN_CROP_PIXELS:
+                    crops.append(crop)
+                    truth.append(o.type)
+    names, _ = fusion.classifier.predict(crops)
+    return float(np.mean([a == b for a, b in zip(names, truth)])) if truth else float("nan")
+
+
+def low_light_study(fusion, data, ids, out, args):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = []
+    for gamma in DARKNESS:
+        args.darken = gamma
+        sub = out / f"darken_{gamma:g}"
+        sub.mkdir(parents=True, exist_ok=True)
+        boxes = []
+        for frame in ids:
+            detections, _ = fuse_frame(fusion, data, frame, sub, args, quiet=True)
+            boxes.append([d["lidar_box"] for d in detections])
+        scores = evaluate_split(data, ids, sub)
+        rows.append({"gamma": gamma, "classification_accuracy": ground_truth_accuracy(fusion, data, ids, gamma),
+                     "fused_ap_moderate": float(np.mean([scores["official"]["r40"][c]["bbox"][1]
+                                                         for c in ("Car", "Pedestrian", "Cyclist")])),
+                     "lidar_ap_moderate": scores["paper"]["r40"]["All"]["bev"][1],
+                     "lidar_boxes": boxes})
+    unchanged = all(r["lidar_boxes"] == rows[0]["lidar_boxes"] for r in rows)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    g = [r["gamma"] for r in rows]
+    ax.plot(g, [r["classification_accuracy"] for r in rows], "o-", label="classifier accuracy (GT boxes)")
+    ax.plot(g, [r["fused_ap_moderate"] / 100 for r in rows], "s-", label="fused AP, moderate (official, mean)")
+    ax.plot(g, [r["lidar_ap_moderate"] / 100 for r in rows], "^--", label="LiDAR AP, moderate (paper protocol)")
+    ax.set_xlabel("darkness gamma (pixel ** gamma)"), ax.set_ylim(0, 1.05), ax.legend(fontsize=8)
+    ax.set_title("Low light: the camera fades, the LiDAR does not")
+    fig.savefig(out / "low_light.png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    summary = {"rows": [{k: v for k, v in r.items() if k != "lidar_boxes"} for r in rows],
+               "lidar_detections_unchanged": unchanged}
+    write_text_atomic(out / "low_light.json", json.dumps(summary, indent=2))
+    for r in summary["rows"]:
+        print(f"gamma {r['gamma']:>4}: accuracy {r['classification_accuracy']:.3f}, fused AP {r['fused_ap_moderate']:.2f}, "
+              f"LiDAR AP {r['lidar_ap_moderate']:.2f}")
+    print(f"LiDAR detections unchanged across darkness: {unchanged}")
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    try:
+        if args.frame:
+            kitti.check_frame_id(args.frame)
+        if args.demo:
+            from demo import prepare_demo
+            paths = prepare_demo()
+            args.data_root, args.voxelnet_weights, args.classifier_weights = (
+                str(paths["data_root"]), str(paths["voxelnet"]), str(paths["classifier"]))
+        try:
+            data = kitti.Dataset(args.data_root)
+        except FileNotFoundError as err:
+            raise UserError(f"{err}; get KITTI's object data into it, or run `python fusion.py --demo --frame 000123`")
+        ids = data.ids(args.split) if args.split else [args.frame]
+        for frame in ids[:1]:
+            data.path("velodyne", frame, ".bin")
+        fusion = Fusion(args.voxelnet_weights, args.classifier_weights, args.voxelnet_config, args.precision)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        if args.low_light_study:
+            return low_light_study(fusion, data, ids, out, args) or 0
+        runs = []
+        iterator = ids
+        if len(ids) > 1:
+            from fastprogress.fastprogress import progress_bar
+            iterator = progress_bar(ids)
+        for frame in iterator:
+            for _ in range(args.repeat):
+                runs.append(fuse_frame(fusion, data, frame, out, args, quiet=len(ids) > 1)[1])
+        if args.eval and args.split:
+            scores = evaluate_split(data, ids, out)
+            write_text_atomic(out / "eval.json", json.dumps(scores, indent=2))
+            from kitti.eval import format_table
+            print(format_table(scores["official"]))
+            print(format_table(scores["paper"]))
+        if args.timing_json:
+            warm = runs[1:] if len(runs) > 1 else runs
+            ms = {s: 1000 * float(np.median([t.get(s, 0) for t in warm])) for s in STAGES}
+            ms["total"] = float(sum(ms.values()))
+            write_text_atomic(args.timing_json, json.dumps({"ms": ms, "runs": len(warm)}, indent=2))
+        print(f"outputs in {out}/")
+        return 0
+    except (UserError, ValueError, FileNotFoundError) as err:   # KittiFormatError is a ValueError
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

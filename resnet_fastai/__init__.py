@@ -1,0 +1,6 @@
+"""The paper's classifier: a fastai ResNet-101 on KITTI crops (never imports TensorFlow)."""
+from .inference import Classifier
+
+CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")
+
+__all__ = ["Classifier", "CLASSES"]

@@ -1,0 +1,159 @@
+"""Crop the labelled 2D boxes of the five classes from image_2, balanced per class (paper 2.1).
+
+python -m resnet_fastai.crops --data-root R --split train --out CROPS [--per-class 1000] [--seed 0]
+"""
+import argparse
+import csv
+import io
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+import kitti
+from kitti.io import write_text_atomic
+
+CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")
+MANIFEST_FIELDS = ["path", "frame", "index", "class", "x1", "y1", "x2", "y2", "truncation", "occlusion"]
+
+
+def crop_box(image, box2d):
+    """The pixels of a 2D box (x1, y1, x2, y2), outward to whole pixels, inside the image;
+    None when nothing is left."""
+    h, w = image.shape[:2]
+    x1, y1 = max(int(np.floor(box2d[0])), 0), max(int(np.floor(box2d[1])), 0)
+    x2, y2 = min(int(np.ceil(box2d[2])), w), min(int(np.ceil(box2d[3])), h)
+    if x2 - x1 < 1 or y2 - y1 < 1:
+        return None
+    return image[y1:y2, x1:x2]
+
+
+def collect(data, ids, progress=True):
+    """Every labelled object of the split: (frame, index, object), and counts of all types."""
+    from fastprogress.fastprogress import progress_bar
+    found, counts = [], Counter()
+    for frame in (progress_bar(ids) if progress else ids):
+        for index, obj in enumerate(data.labels(frame)):
+            counts[obj.type] += 1
+            if obj.type in CLASSES:
+                found.append((frame, index, obj))
+    return found, counts
+
+
+def balance(found, per_class, seed):
+    """At most `per_class` of each class, chosen at random with `seed`; sorted for stable output."""
+    rng = np.random.default_rng(seed)
+    chosen = []
+    for cls in CLASSES:
+        mine = [f for f in found if f[2].type == cls]
+        pick = rng.choice(len(mine), min(per_class, len(mine)), replace=False) if mine else []
+        chosen += [mine[i] for i in sorted(pick)]
+    return chosen
+
+
+def write_crops(data, chosen, out, progress=True):
+    import cv2
+    from fastprogress.fastprogress import progress_bar
+    rows = []
+    by_frame = {}
+    for frame, index, obj in chosen:
+        by_frame.setdefault(frame, []).append((index, obj))
+    for frame in (progress_bar(sorted(by_frame)) if progress else sorted(by_frame)):
+        image = data.image(frame)
+        for index, obj in by_frame[frame]:
+            crop = crop_box(image, obj.box2d)
+            if crop is None:
+                continue
+            rel = Path(obj.type) / f"{frame}_{index}.png"
+            (out / obj.type).mkdir(parents=True, exist_ok=True)
+            ok, png = cv2.imencode(".png", cv2.cvtColor(crop, cv2.COLOR_RGB2BGR))
+            tmp = out / rel.with_suffix(".tmp")
+            tmp.write_bytes(png.tobytes())
+            tmp.replace(out / rel)
+            rows.append({"path": rel.as_posix(), "frame": frame, "index": index, "class": obj.type,
+                         **dict(zip(("x1", "y1", "x2", "y2"), obj.box2d)), "truncation": obj.truncation,
+                         "occlusion": obj.occlusion})
+    return rows
+
+
+def plot_counts(counts, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    names = [n for n, _ in counts.most_common()]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.bar(names, [counts[n] for n in names], color=["C0" if n in CLASSES else "0.6" for n in names])
+    ax.set_ylabel("count"), ax.set_title("Objects per class before balancing (paper Fig. 2.2)")
+    plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
+    _save(fig, path)
+
+
+def plot_examples(out, rows, path, per_class=6, seed=0):
+    import cv2
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rng = np.random.default_rng(seed)
+    fig, axes = plt.subplots(len(CLASSES), per_class, figsize=(per_class * 1.6, len(CLASSES) * 1.6), squeeze=False)
+    for r, cls in enumerate(CLASSES):
+        mine = [row for row in rows if row["class"] == cls]
+        pick = rng.choice(len(mine), min(per_class, len(mine)), replace=False) if mine else []
+        for c in range(per_class):
+            ax = axes[r, c]
+            ax.axis("off")
+            if c < len(pick):
+                img = cv2.imread(str(out / mine[pick[c]]["path"]))[:, :, ::-1]
+                ax.imshow(img)
+            if c == 0:
+                ax.set_title(cls, fontsize=9, loc="left")
+    fig.suptitle("Examples of the classifier's data (paper Fig. 2.1)")
+    _save(fig, path)
+
+
+def _save(fig, path):
+    import matplotlib.pyplot as plt
+    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
+    fig.savefig(tmp, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def make_crops(root, split, out, per_class=1000, seed=0, progress=True):
+    data = kitti.Dataset(root)
+    ids = data.ids(split)
+    found, counts = collect(data, ids, progress)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = write_crops(data, balance(found, per_class, seed), out, progress)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=MANIFEST_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(out / "manifest.csv", buffer.getvalue())
+    plot_counts(counts, out / "class_counts.png")
+    plot_examples(out, rows, out / "examples.png", seed=seed)
+    return rows, counts
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data-root", required=True)
+    p.add_argument("--split", default="train")
+    p.add_argument("--out", required=True)
+    p.add_argument("--per-class", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    try:
+        rows, counts = make_crops(args.data_root, args.split, args.out, args.per_class, args.seed)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    kept = Counter(r["class"] for r in rows)
+    print("before balancing: " + ", ".join(f"{k} {v}" for k, v in counts.most_common()))
+    print("crops written:    " + ", ".join(f"{c} {kept[c]}" for c in CLASSES))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,56 @@
+"""Load a trained classifier without unpickling anything and classify RGB crops."""
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+class Classifier:
+    """`Classifier.load(run_or_weights)`; `.predict(images)` -> (class names, probabilities)."""
+
+    def __init__(self, model, classes, presize, size, batch_size=16):
+        self.model, self.classes = model.eval(), list(classes)
+        self.presize, self.size, self.batch_size = presize, size, batch_size
+        from .recipe import validation_pipelines
+        self.item, self.batch = validation_pipelines(presize, size)
+
+    @classmethod
+    def load(cls, path, device="cpu"):
+        """`path`: a run folder, or its classifier.pth (classifier.json beside it)."""
+        import torch
+        from fastai.vision.all import create_vision_model
+        from .recipe import ARCHS
+        path = Path(path)
+        weights = path / "classifier.pth" if path.is_dir() else path
+        meta_path = weights.with_name("classifier.json")
+        if not weights.is_file() or not meta_path.is_file():
+            raise FileNotFoundError(f"classifier weights {weights} (with classifier.json beside it) not found; "
+                                    "train them with `python -m resnet_fastai.train --crops CROPS --out RUN`")
+        meta = json.loads(meta_path.read_text())
+        model = create_vision_model(ARCHS[meta["arch"]], len(meta["classes"]), pretrained=False)
+        try:
+            state = torch.load(weights, map_location=device, weights_only=True)
+            model.load_state_dict(state)
+        except Exception as err:  # torch raises several types for a corrupt or foreign file
+            raise ValueError(f"cannot load classifier weights {weights}: {err}") from None
+        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"])
+
+    def preprocess(self, images):
+        import torch
+        from fastai.vision.all import PILImage, TensorImage
+        items = [self.item(PILImage.create(np.ascontiguousarray(img))) for img in images]
+        return self.batch(TensorImage(torch.stack(items)))
+
+    def probabilities(self, images):
+        """(N, classes) softmax probabilities of RGB uint8 arrays of any size, in batches."""
+        import torch
+        out = []
+        with torch.inference_mode():
+            for start in range(0, len(images), self.batch_size):
+                x = self.preprocess(images[start:start + self.batch_size])
+                out.append(torch.softmax(self.model(x), -1).float().numpy())
+        return np.concatenate(out) if out else np.zeros((0, len(self.classes)))
+
+    def predict(self, images):
+        probs = self.probabilities(images)
+        return [self.classes[i] for i in probs.argmax(1)], probs

@@ -1,0 +1,175 @@
+"""Train the classifier exactly as the paper: presizing, lr_find, two-stage fit_one_cycle.
+
+python -m resnet_fastai.train --crops CROPS --out RUN [--arch resnet101] [--no-pretrained]
+    [--stage1-epochs 60] [--stage1-lr 3e-3|auto] [--stage2-epochs 100] [--stage2-lr 1e-6:1e-5|auto]
+    [--bs 32] [--seed 42] [--precision fp32|bf16|fp16]
+"""
+import argparse
+import csv
+import io
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from kitti.io import write_text_atomic
+
+PAPER_STAGE1_LR, PAPER_STAGE2_LR = "3e-3", "1e-6:1e-5"
+
+
+def parse_lr(text, name):
+    if text == "auto":
+        return "auto"
+    try:
+        if ":" in text:
+            lo, hi = (float(v) for v in text.split(":"))
+            return slice(lo, hi)
+        return float(text)
+    except ValueError:
+        sys.exit(f"error: {name} {text!r}: expected a number, LOW:HIGH, or auto")
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--crops", required=True, help="ImageNet-style folder: one subfolder per class")
+    p.add_argument("--out", required=True)
+    p.add_argument("--arch", default="resnet101", choices=["resnet18", "resnet34", "resnet50", "resnet101"])
+    p.add_argument("--no-pretrained", action="store_true", help="random initialisation (no ImageNet download)")
+    p.add_argument("--pretrained-weights", help="a local torchvision state dict of --arch to start from")
+    p.add_argument("--stage1-epochs", type=int, default=60)
+    p.add_argument("--stage1-lr", default=PAPER_STAGE1_LR)
+    p.add_argument("--stage2-epochs", type=int, default=100)
+    p.add_argument("--stage2-lr", default=PAPER_STAGE2_LR)
+    p.add_argument("--bs", type=int, default=32)
+    p.add_argument("--seed", type=int, default=42)
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
+    p.add_argument("--presize", type=int, default=460, help="item resize (paper: 460)")
+    p.add_argument("--size", type=int, default=224, help="final crop after augmentation (paper: 224)")
+    p.add_argument("--lr-find-iters", type=int, default=100, help="mini-batches of each lr_find (fastai: 100)")
+    return p.parse_args(argv)
+
+
+def build_learner(args, dls):
+    import torch
+    from fastai.vision.all import F1Score, Precision, Recall, accuracy, vision_learner
+    from .recipe import ARCHS
+    arch = ARCHS[args.arch]
+    metrics = [accuracy, Precision(average="macro"), Recall(average="macro"), F1Score(average="macro")]
+    pretrained = not args.no_pretrained
+    if args.pretrained_weights:
+        learn = vision_learner(dls, arch, pretrained=False, metrics=metrics)
+        body_source = arch()
+        body_source.load_state_dict(torch.load(args.pretrained_weights, map_location="cpu", weights_only=True))
+        body = torch.nn.Sequential(*list(body_source.children())[:-2])
+        learn.model[0].load_state_dict(body.state_dict())
+        learn.freeze()
+        return learn
+    try:
+        learn = vision_learner(dls, arch, pretrained=pretrained, metrics=metrics)
+    except Exception as err:  # urllib / torch.hub errors when offline
+        if not pretrained:
+            raise
+        sys.exit(f"error: could not download the ImageNet weights of {args.arch} ({type(err).__name__}: {err}). "
+                 "Connect to the internet, or pass --pretrained-weights FILE (a torchvision state dict), "
+                 "or train from scratch with --no-pretrained.")
+    return learn
+
+
+def set_precision(learn, precision):
+    if precision == "fp16":
+        learn.to_fp16()
+    elif precision == "bf16":
+        learn.to_bf16()
+
+
+def run_lr_find(learn, out, stage, iterations):
+    from .plots import save_current_figure
+    suggestion = learn.lr_find(num_it=iterations, show_plot=True)
+    save_current_figure(out / f"lr_find_{stage}.png", f"lr_find, {stage} (paper Fig. 3.{2 if stage == 'stage1' else 5})")
+    return {"valley": float(suggestion.valley)}
+
+
+def fit_stage(learn, stage, epochs, lr, suggestion, out):
+    """fit_one_cycle with momentum 0.95 -> 0.85 -> 0.95; records history and the schedule."""
+    from .plots import plot_history, plot_schedule
+    if lr == "auto":
+        lr = suggestion["valley"] if stage == "stage1" else slice(suggestion["valley"] / 10, suggestion["valley"])
+    learn.fit_one_cycle(epochs, lr, moms=(0.95, 0.85, 0.95))
+    names = list(learn.recorder.metric_names[1:-1])               # train_loss, valid_loss, metrics
+    history = [dict(epoch=i + 1, **dict(zip(names, map(float, values)))) for i, values in enumerate(learn.recorder.values)]
+    schedule = [{"iteration": i, "lr": float(l), "mom": float(m)}
+                for i, (l, m) in enumerate(zip(learn.recorder.hps["lr"], learn.recorder.hps["mom"]))]
+    write_csv(out / f"history_{stage}.csv", history)
+    write_csv(out / f"schedule_{stage}.csv", schedule)
+    plot_history(history, out / f"loss_{stage}.png", stage)
+    plot_schedule(schedule, out / f"schedule_{stage}.png", stage)
+    return history, lr
+
+
+def write_csv(path, rows):
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else ["epoch"])
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(path, buffer.getvalue())
+
+
+def evaluate(learn):
+    """Validation confusion matrix and metrics, and inference milliseconds per image."""
+    from .metrics import classification_metrics, confusion_matrix
+    start = time.perf_counter()
+    probs, targets = learn.get_preds(ds_idx=1)
+    ms = 1000 * (time.perf_counter() - start) / max(len(targets), 1)
+    classes = list(learn.dls.vocab)
+    cm = confusion_matrix(targets.numpy(), probs.argmax(1).numpy(), len(classes))
+    return cm, classification_metrics(cm, classes), ms
+
+
+def save_classifier(learn, args, out):
+    import torch
+    from .recipe import ARCHS
+    tmp = out / f".classifier.pth.{os.getpid()}.tmp"
+    torch.save({k: v.float() if v.is_floating_point() else v for k, v in learn.model.state_dict().items()}, tmp)
+    os.replace(tmp, out / "classifier.pth")
+    meta = {"arch": args.arch, "classes": list(learn.dls.vocab), "presize": args.presize, "size": args.size,
+            "normalize": {"mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225]}}
+    write_text_atomic(out / "classifier.json", json.dumps(meta, indent=2))
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    stage1_lr, stage2_lr = parse_lr(args.stage1_lr, "--stage1-lr"), parse_lr(args.stage2_lr, "--stage2-lr")
+    crops = Path(args.crops)
+    if not crops.is_dir() or not any(p.is_dir() for p in crops.iterdir()):
+        sys.exit(f"error: --crops {crops} is not a folder of class subfolders "
+                 "(make one with `python -m resnet_fastai.crops`)")
+    from fastai.vision.all import set_seed
+    from .plots import plot_confusion
+    from .recipe import dataloaders
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    set_seed(args.seed, reproducible=True)
+    dls = dataloaders(crops, bs=args.bs, seed=args.seed, presize=args.presize, size=args.size)
+    learn = build_learner(args, dls)
+    set_precision(learn, args.precision)
+    metrics = {"classes": list(dls.vocab), "arch": args.arch, "pretrained": not args.no_pretrained}
+    for stage, epochs, lr in (("stage1", args.stage1_epochs, stage1_lr), ("stage2", args.stage2_epochs, stage2_lr)):
+        if stage == "stage2":
+            learn.unfreeze()
+        suggestion = run_lr_find(learn, out, stage, args.lr_find_iters)
+        history, used_lr = fit_stage(learn, stage, epochs, lr, suggestion, out)
+        cm, scores, ms = evaluate(learn)
+        last = history[-1] if history else {}
+        metrics[stage] = {"train_loss": last.get("train_loss"), "valid_loss": last.get("valid_loss"), **scores,
+                          "lr_find": suggestion, "lr": str(used_lr), "epochs": epochs,
+                          "inference_ms_per_image": ms, "classes": list(dls.vocab)}
+        save_classifier(learn, args, out)
+        write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
+    plot_confusion(cm, list(dls.vocab), out / "confusion_matrix.png")
+    print(json.dumps({s: {k: metrics[s][k] for k in ("accuracy", "f1")} for s in ("stage1", "stage2")}))
+    print(f"classifier: {out / 'classifier.pth'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,150 @@
+"""The classifier: crops, the recipe's transforms, the one-cycle schedule, metrics, a real run."""
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import kitti
+from resnet_fastai.crops import balance, collect, crop_box, make_crops
+from resnet_fastai.metrics import classification_metrics
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def test_crops_of_sample_frames_match_labels(sample_root, tmp_path):
+    rows, counts = make_crops(sample_root, "sample", tmp_path / "crops", per_class=1000, progress=False)
+    assert counts["Car"] == 5 and counts["DontCare"] == 15 and counts["Misc"] == 1
+    kept = {c: sum(r["class"] == c for r in rows) for c in ("Car", "Van", "Truck", "Pedestrian", "Cyclist")}
+    assert kept == {"Car": 5, "Van": 0, "Truck": 1, "Pedestrian": 2, "Cyclist": 1}
+    import cv2
+    for r in rows:
+        crop = cv2.imread(str(tmp_path / "crops" / r["path"]))
+        w, h = float(r["x2"]) - float(r["x1"]), float(r["y2"]) - float(r["y1"])
+        assert abs(crop.shape[1] - w) <= 2 and abs(crop.shape[0] - h) <= 2
+    with open(tmp_path / "crops" / "manifest.csv") as f:
+        manifest = list(csv.DictReader(f))
+    assert len(manifest) == 9 and set(manifest[0]) == {"path", "frame", "index", "class", "x1", "y1", "x2", "y2",
+                                                       "truncation", "occlusion"}
+    assert (tmp_path / "crops" / "class_counts.png").is_file() and (tmp_path / "crops" / "examples.png").is_file()
+
+
+def test_crop_pixels_are_the_box():
+    image = np.arange(100 * 200 * 3, dtype=np.uint32).reshape(100, 200, 3).astype(np.uint8)
+    assert crop_box(image, (10.2, 20.7, 30.0, 41.5)).shape == (22, 20, 3)
+    assert crop_box(image, (190, 90, 250, 140)).shape == (10, 10, 3)       # clipped to the image
+    assert crop_box(image, (300, 10, 320, 20)) is None
+
+
+def test_balancing_is_seeded(synth_root):
+    found, _ = collect(kitti.Dataset(synth_root), kitti.Dataset(synth_root).ids("all"), progress=False)
+    a, b, c = balance(found, 3, 0), balance(found, 3, 0), balance(found, 3, 1)
+    assert [(f, i) for f, i, _ in a] == [(f, i) for f, i, _ in b] != [(f, i) for f, i, _ in c]
+    assert {o.type: sum(o.type == t for *_, o in a) for *_, o in a for t in [o.type]} == \
+        {t: 3 for t in ("Car", "Van", "Truck", "Pedestrian", "Cyclist")}
+
+
+def test_metrics_against_hand_computation():
+    cm = np.array([[8, 2, 0], [1, 6, 3], [0, 0, 10]])
+    m = classification_metrics(cm, ["a", "b", "c"])
+    assert m["accuracy"] == pytest.approx(24 / 30)
+    precision = [8 / 9, 6 / 8, 10 / 13]
+    recall = [8 / 10, 6 / 10, 10 / 10]
+    f1 = [2 * p * r / (p + r) for p, r in zip(precision, recall)]
+    assert m["precision"] == pytest.approx(np.mean(precision))
+    assert m["recall"] == pytest.approx(np.mean(recall))
+    assert m["f1"] == pytest.approx(np.mean(f1))
+    assert m["per_class_accuracy"] == pytest.approx({"a": 0.8, "b": 0.6, "c": 1.0})
+
+
+def test_dataloaders_carry_exactly_the_presizing_transforms(digits_folder):
+    from fastai.vision.all import AffineCoordTfm, Normalize, Resize, imagenet_stats
+    from resnet_fastai.recipe import dataloaders
+    dls = dataloaders(digits_folder, bs=8)
+    resize = [t for t in dls.train.after_item.fs if isinstance(t, Resize)]
+    assert len(resize) == 1 and resize[0].size == (460, 460)
+    affine = [t for t in dls.train.after_batch.fs if isinstance(t, AffineCoordTfm)]
+    assert len(affine) == 1 and affine[0].size == 224
+    norm = [t for t in dls.train.after_batch.fs if isinstance(t, Normalize)]
+    assert len(norm) == 1 and np.allclose(norm[0].mean.flatten().cpu(), imagenet_stats[0])
+    x, _ = dls.one_batch()
+    assert tuple(x.shape) == (8, 3, 224, 224)
+    assert len(dls.valid_ds) == 60 and len(dls.train_ds) == 240          # 20% validation
+
+
+@pytest.fixture(scope="module")
+def trained_run(digits_folder, tmp_path_factory):
+    out = tmp_path_factory.mktemp("resnet_run")
+    cmd = [sys.executable, "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out", str(out),
+           "--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "4", "--stage1-lr", "3e-3",
+           "--stage2-epochs", "1", "--stage2-lr", "1e-4:1e-3", "--bs", "32", "--presize", "48", "--size", "32",
+           "--lr-find-iters", "20"]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_short_run_learns_and_writes_every_output(trained_run):
+    metrics = json.loads((trained_run / "metrics.json").read_text())
+    for stage in ("stage1", "stage2"):
+        for key in ("train_loss", "valid_loss", "accuracy", "precision", "recall", "f1", "per_class_accuracy",
+                    "lr_find", "inference_ms_per_image", "classes"):
+            assert key in metrics[stage]
+    assert metrics["stage2"]["accuracy"] > 0.6                                    # chance is 0.2
+    with open(trained_run / "history_stage1.csv") as f:
+        history = list(csv.DictReader(f))
+    assert [int(r["epoch"]) for r in history] == [1, 2, 3, 4]
+    assert float(history[-1]["train_loss"]) < float(history[0]["train_loss"])
+    for name in ("classifier.pth", "classifier.json", "lr_find_stage1.png", "lr_find_stage2.png", "loss_stage1.png",
+                 "loss_stage2.png", "schedule_stage1.png", "schedule_stage2.png", "confusion_matrix.png"):
+        assert (trained_run / name).is_file(), name
+
+
+def test_schedule_is_a_true_one_cycle(trained_run):
+    with open(trained_run / "schedule_stage1.csv") as f:
+        rows = list(csv.DictReader(f))
+    lr = np.array([float(r["lr"]) for r in rows])
+    mom = np.array([float(r["mom"]) for r in rows])
+    peak = lr.argmax() / (len(lr) - 1)
+    assert 0.2 <= peak <= 0.3 and lr.max() == pytest.approx(3e-3, rel=0.05)   # sampled per iteration
+    assert lr[0] < lr.max() / 10 and lr[-1] < lr.max() / 1000
+    assert mom[0] == pytest.approx(0.95) and mom.min() == pytest.approx(0.85, abs=1e-3)
+    assert mom[-1] == pytest.approx(0.95, abs=1e-3) and mom.argmin() == lr.argmax()
+
+
+def test_loaded_classifier_predicts_like_the_learner(trained_run, digits_folder):
+    import cv2
+    import torch
+    from fastai.vision.all import load_learner  # noqa: F401  (fastai import order)
+    from resnet_fastai import Classifier
+    clf = Classifier.load(trained_run)
+    paths = sorted(digits_folder.rglob("*.png"))[::25]
+    images = [cv2.imread(str(p))[:, :, ::-1] for p in paths]
+    names, probs = clf.predict(images)
+    assert probs.shape == (len(paths), 5) and np.allclose(probs.sum(1), 1, atol=1e-5)
+    # The learner's own validation pipeline on the same files gives the same probabilities.
+    from resnet_fastai.recipe import dataloaders
+    from fastai.vision.all import create_vision_model
+    from resnet_fastai.recipe import ARCHS
+    dls = dataloaders(digits_folder, bs=8, presize=48, size=32)
+    model = create_vision_model(ARCHS["resnet18"], 5, pretrained=False)
+    model.load_state_dict(torch.load(trained_run / "classifier.pth", weights_only=True))
+    model.eval()
+    with torch.inference_mode():
+        x, = dls.test_dl(paths).one_batch()[:1] if False else (dls.test_dl(paths, bs=len(paths)).one_batch()[0],)
+        ref = torch.softmax(model(x), -1).numpy()
+    np.testing.assert_allclose(probs, ref, atol=1e-4)
+    assert names == [clf.classes[i] for i in ref.argmax(1)]
+
+
+def test_missing_weights_are_a_clear_error(tmp_path):
+    from resnet_fastai import Classifier
+    with pytest.raises(FileNotFoundError, match="resnet_fastai.train"):
+        Classifier.load(tmp_path)
+
+
+def test_resnet_fastai_never_imports_tensorflow():
+    code = "import resnet_fastai, resnet_fastai.train, resnet_fastai.crops, sys; assert 'tensorflow' not in sys.modules"
+    assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0

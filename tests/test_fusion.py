@@ -1,0 +1,127 @@
+"""fusion.py end to end on the real sample frames, projection, and every bad input."""
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import kitti
+from fusion import project
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def fusion_cli(*args):
+    return subprocess.run([sys.executable, "fusion.py", *map(str, args)], cwd=REPO, capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_projection_of_known_boxes_gives_the_crops_the_classifier_sees(sample):
+    for frame in sample.ids("sample"):
+        calib, image = sample.calib(frame), sample.image(frame)
+        objects = [o for o in sample.labels(frame) if o.type in ("Car", "Truck", "Cyclist")]
+        if not objects:
+            continue
+        lidar = kitti.camera_to_lidar_boxes(np.array([o.box3d for o in objects]), calib)
+        detections, crops = project(lidar, np.ones(len(lidar)), calib, image)
+        for obj, det in zip(objects, detections):
+            np.testing.assert_allclose(det["box2d"], obj.box2d, atol=2.5)
+            np.testing.assert_allclose(det["camera_box"], obj.box3d, atol=1e-6)
+            crop = crops[det["crop"]]
+            x1, y1, x2, y2 = obj.box2d
+            assert abs(crop.shape[1] - (x2 - x1)) <= 6 and abs(crop.shape[0] - (y2 - y1)) <= 6
+
+
+def test_boxes_outside_the_image_are_reported_with_the_reason(sample):
+    calib, image = sample.calib("000001"), sample.image("000001")
+    behind = np.array([[-10.0, 0, -0.8, 3.9, 1.6, 1.5, 0]])        # behind the car
+    far_left = np.array([[5.0, 30, -0.8, 3.9, 1.6, 1.5, 0]])        # beside the camera's view
+    tiny = np.array([[60.0, 0, -0.8, 0.3, 0.3, 0.3, 0]])            # a few pixels
+    detections, crops = project(np.concatenate([behind, far_left, tiny]), np.ones(3), calib, image)
+    assert [d["unclassified_reason"].split(" (")[0] for d in detections] == \
+        ["outside the image", "outside the image", "too small to classify"]
+    assert crops == []
+
+
+@pytest.fixture(scope="module")
+def fused(small_run, sample_classifier, sample_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("fused")
+    proc = fusion_cli("--split", "sample", "--data-root", sample_root, "--voxelnet-weights",
+                      small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier, "--out", out,
+                      "--score-threshold", "0.05", "--eval")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_split_outputs_parse_and_are_scored(fused):
+    for i in range(6):
+        frame = f"{i:06d}"
+        objects = kitti.read_labels(fused / f"{frame}.txt", need_score=True)
+        record = json.loads((fused / f"{frame}.json").read_text())
+        with_box = [d for d in record["detections"] if d["box2d"] is not None]
+        assert len(objects) == len(with_box)
+        for o, d in zip(objects, with_box):
+            assert o.type == (d["class"] or "Object")
+            if d["class"]:
+                assert set(d["class_probabilities"]) == {"Car", "Cyclist", "Pedestrian", "Truck"}
+                assert d["probability"] == pytest.approx(max(d["class_probabilities"].values()))
+    scores = json.loads((fused / "eval.json").read_text())
+    assert scores["official"]["protocol"] == "official" and scores["paper"]["protocol"] == "paper"
+
+
+def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sample_root, tmp_path):
+    proc = fusion_cli("--frame", "000001", "--data-root", sample_root, "--voxelnet-weights",
+                      small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier / "classifier.pth",
+                      "--out", tmp_path, "--score-threshold", "0.05", "--repeat", "2", "--timing-json",
+                      tmp_path / "timing.json")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "frame 000001" in proc.stdout and "ms:" in proc.stdout
+    for name in ("000001.txt", "000001.png", "000001_bev.png", "000001.json"):
+        assert (tmp_path / name).is_file()
+    timing = json.loads((tmp_path / "timing.json").read_text())
+    assert set(timing["ms"]) >= {"load", "voxelize", "network", "classify", "total"}
+
+
+@pytest.fixture(scope="module")
+def weights(small_run, sample_classifier):
+    return ["--voxelnet-weights", small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier]
+
+
+@pytest.mark.parametrize("case,needle", [
+    ("missing voxelnet weights", "VoxelNet weights"),
+    ("missing classifier weights", "classifier weights"),
+    ("no data root", "does not exist"),
+    ("frame not there", "999999 is not in data root"),
+    ("bad frame id", "not six digits"),
+    ("corrupt velodyne", "000001.bin"),
+    ("corrupt calibration", "000001.txt"),
+    ("corrupt image", "000001.png"),
+])
+def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tmp_path):
+    root = tmp_path / "kitti"
+    shutil.copytree(sample_root, root)
+    args = ["--data-root", root, "--frame", "000001", "--out", tmp_path / "out", *weights]
+    if case == "missing voxelnet weights":
+        args[args.index("--voxelnet-weights") + 1] = tmp_path / "none.weights.h5"
+    elif case == "missing classifier weights":
+        args[args.index("--classifier-weights") + 1] = tmp_path / "nothing"
+    elif case == "no data root":
+        args[1] = tmp_path / "nowhere"
+    elif case == "frame not there":
+        args[3] = "999999"
+    elif case == "bad frame id":
+        args[3] = "../../etc/passwd"
+    elif case == "corrupt velodyne":
+        (root / "training/velodyne/000001.bin").write_bytes(b"\0" * 30)
+    elif case == "corrupt calibration":
+        (root / "training/calib/000001.txt").write_text("P2: 1 2 3\n")
+    elif case == "corrupt image":
+        (root / "training/image_2/000001.png").write_bytes(b"garbage")
+    proc = fusion_cli(*args)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr

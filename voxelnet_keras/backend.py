@@ -1,0 +1,24 @@
+"""TensorFlow and Keras, imported once with TensorFlow's C++ start-up notices (oneDNN, CUDA
+probing on machines without a GPU) kept off stderr, so command-line errors stay one line."""
+import os
+import sys
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
+
+def _import_quietly():
+    sys.stderr.flush()
+    saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    try:
+        import tensorflow as tf
+        import keras  # noqa: F401
+        tf.constant(0)                    # the first op starts the runtime and prints its notices
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+    return tf
+
+
+tf = _import_quietly()
