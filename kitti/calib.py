@@ -52,7 +52,10 @@ class Calibration:
         if missing:
             raise KittiFormatError(path, f"missing {', '.join(missing)} (expected lines 'P2: ...', "
                                          "'R0_rect: ...', 'Tr_velo_to_cam: ...')")
-        return cls(found["P2"], found["R0_rect"], found["Tr_velo_to_cam"])
+        try:
+            return cls(found["P2"], found["R0_rect"], found["Tr_velo_to_cam"])
+        except np.linalg.LinAlgError:
+            raise KittiFormatError(path, "R0_rect @ Tr_velo_to_cam is not an invertible transform") from None
 
     def velo_to_rect(self, points):
         return (_homogeneous(points) @ self.velo_to_rect_4x4.T)[:, :3]

@@ -23,7 +23,7 @@ import numpy as np
 
 from .geometry import camera_bev_rects
 from .io import check_frame_id, read_labels, write_text_atomic
-from .iou import bev_iou, box2d_iou, camera_boxes_iou_3d
+from .iou import bev_iou_pairs, box2d_iou_pairs, camera_vertical_extent, iou_3d_pairs
 
 MIN_HEIGHT = (40, 25, 25)
 MAX_OCCLUSION = (0, 1, 2)
@@ -39,63 +39,105 @@ PAPER_DONTCARE_OVERLAP = 0.5
 
 
 @dataclass
-class Frame:
-    """One frame's labels as arrays, and its overlaps (detections x ground truth) per metric."""
+class Labels:
+    """Every frame's ground truth and detections as flat arrays, and per metric the overlaps of
+    each frame's detections with its ground truth, padded to (frames, max dets, max gts)."""
+    gt_frame: np.ndarray
+    gt_slot: np.ndarray
     gt_type: np.ndarray
     gt_height: np.ndarray
     gt_occ: np.ndarray
     gt_trunc: np.ndarray
     gt_alpha: np.ndarray
+    det_frame: np.ndarray
+    det_slot: np.ndarray
     det_type: np.ndarray
     det_height: np.ndarray
     det_score: np.ndarray
     det_alpha: np.ndarray
+    dc_overlap: np.ndarray      # (D,) largest share of each detection's area inside a DontCare region
     overlaps: dict = field(default_factory=dict)
-    dc_overlap: np.ndarray = None          # (D, C) detection area inside each DontCare region
+    frames: int = 0
 
 
-def frame_arrays(gt, det):
-    care = [o for o in gt if o.type != "DontCare"]
-    dc = [o for o in gt if o.type == "DontCare"]
-    arr = lambda objs, f, dt=np.float64: np.array([f(o) for o in objs], dtype=dt)
-    frame = Frame(
-        gt_type=np.array([o.type for o in care], dtype=object),
-        gt_height=arr(care, lambda o: o.box2d[3] - o.box2d[1]),
-        gt_occ=arr(care, lambda o: o.occlusion), gt_trunc=arr(care, lambda o: o.truncation),
-        gt_alpha=arr(care, lambda o: o.alpha),
-        det_type=np.array([o.type.lower() for o in det], dtype=object),
-        det_height=arr(det, lambda o: o.box2d[3] - o.box2d[1]),
-        det_score=arr(det, lambda o: o.score), det_alpha=arr(det, lambda o: o.alpha))
-    g2d, d2d = arr(care, lambda o: o.box2d).reshape(-1, 4), arr(det, lambda o: o.box2d).reshape(-1, 4)
-    g3d, d3d = arr(care, lambda o: o.box3d).reshape(-1, 7), arr(det, lambda o: o.box3d).reshape(-1, 7)
-    frame.overlaps["bbox"] = box2d_iou(d2d, g2d)
-    frame.overlaps["bev"] = bev_iou(camera_bev_rects(d3d), camera_bev_rects(g3d))
-    frame.overlaps["3d"] = camera_boxes_iou_3d(d3d, g3d)
-    frame.dc_overlap = box2d_iou(d2d, arr(dc, lambda o: o.box2d).reshape(-1, 4), criterion=0)
-    return frame
+def _flat(frames, pick, dtype=np.float64, width=None):
+    values = [pick(o) for objs in frames for o in objs]
+    shape = (-1, width) if width else (-1,)
+    return np.array(values, dtype=dtype).reshape(shape)
 
 
-def ignore_flags(frame, cls, difficulty, protocol):
+def _slots(frames):
+    counts = np.array([len(f) for f in frames], dtype=np.int64)
+    frame = np.repeat(np.arange(len(frames)), counts)
+    slot = np.arange(len(frame)) - np.repeat(np.cumsum(counts) - counts, counts)
+    return frame, slot, counts
+
+
+def _frame_pairs(a_frame, b_frame, n_frames):
+    """Indices (i, j) of every a-b pair that share a frame."""
+    b_counts = np.bincount(b_frame, minlength=n_frames)
+    b_start = np.cumsum(b_counts) - b_counts
+    reps = b_counts[a_frame]
+    i = np.repeat(np.arange(len(a_frame)), reps)
+    within = np.arange(len(i)) - np.repeat(np.cumsum(reps) - reps, reps)
+    return i, b_start[a_frame[i]] + within
+
+
+def flatten(gt_objects, det_objects):
+    care = [[o for o in g if o.type != "DontCare"] for g in gt_objects]
+    dont = [[o for o in g if o.type == "DontCare"] for g in gt_objects]
+    gt_frame, gt_slot, gt_counts = _slots(care)
+    det_frame, det_slot, det_counts = _slots(det_objects)
+    dc_frame, _, _ = _slots(dont)
+    F = len(gt_objects)
+    labels = Labels(gt_frame, gt_slot, _flat(care, lambda o: o.type, object),
+                    _flat(care, lambda o: o.box2d[3] - o.box2d[1]), _flat(care, lambda o: o.occlusion),
+                    _flat(care, lambda o: o.truncation), _flat(care, lambda o: o.alpha),
+                    det_frame, det_slot, _flat(det_objects, lambda o: o.type.lower(), object),
+                    _flat(det_objects, lambda o: o.box2d[3] - o.box2d[1]), _flat(det_objects, lambda o: o.score),
+                    _flat(det_objects, lambda o: o.alpha), np.zeros(len(det_frame)), frames=F)
+    g2d, d2d = _flat(care, lambda o: o.box2d, width=4), _flat(det_objects, lambda o: o.box2d, width=4)
+    g3d, d3d = _flat(care, lambda o: o.box3d, width=7), _flat(det_objects, lambda o: o.box3d, width=7)
+    i, j = _frame_pairs(det_frame, gt_frame, F)
+    pair_overlaps = {
+        "bbox": box2d_iou_pairs(d2d[i], g2d[j]),
+        "bev": bev_iou_pairs(camera_bev_rects(d3d[i]), camera_bev_rects(g3d[j])),
+        "3d": iou_3d_pairs(camera_bev_rects(d3d[i]), camera_vertical_extent(d3d[i]),
+                           camera_bev_rects(g3d[j]), camera_vertical_extent(g3d[j]))}
+    D, G = max(det_counts.max(initial=0), 1), max(gt_counts.max(initial=0), 1)
+    for metric, values in pair_overlaps.items():
+        padded = np.zeros((F, D, G))
+        padded[det_frame[i], det_slot[i], gt_slot[j]] = values
+        labels.overlaps[metric] = padded
+    k, c = _frame_pairs(det_frame, dc_frame, F)
+    ioa = box2d_iou_pairs(d2d[k], _flat(dont, lambda o: o.box2d, width=4)[c], criterion=0)
+    np.maximum.at(labels.dc_overlap, k, ioa)
+    return labels
+
+
+def ignore_flags(labels, cls, difficulty, protocol):
     """ignored_gt (G,) and ignored_det (D,) in {0 counted, 1 ignored, -1 not this class} (devkit)."""
     if protocol == "official":
-        valid = np.where(frame.gt_type == cls, 1, np.where(np.isin(frame.gt_type, list(OFFICIAL_NEIGHBOURS[cls])), 0, -1))
-        det_valid = frame.det_type == cls.lower()
+        valid = np.where(labels.gt_type == cls, 1,
+                         np.where(np.isin(labels.gt_type, list(OFFICIAL_NEIGHBOURS[cls])), 0, -1))
+        det_valid = labels.det_type == cls.lower()
     else:  # the paper's: class-agnostic detections; the other evaluated classes are neighbours
         targets = PAPER if cls == "All" else {cls: PAPER[cls]}
         others = (set(PAPER) - set(targets)) | PAPER_NEIGHBOURS
-        valid = np.where(np.isin(frame.gt_type, list(targets)), 1, np.where(np.isin(frame.gt_type, list(others)), 0, -1))
-        det_valid = np.ones(len(frame.det_type), bool)
-    too_hard = ((frame.gt_occ > MAX_OCCLUSION[difficulty]) | (frame.gt_trunc > MAX_TRUNCATION[difficulty])
-                | (np.trunc(frame.gt_height) < MIN_HEIGHT[difficulty]))
+        valid = np.where(np.isin(labels.gt_type, list(targets)), 1,
+                         np.where(np.isin(labels.gt_type, list(others)), 0, -1))
+        det_valid = np.ones(len(labels.det_type), bool)
+    too_hard = ((labels.gt_occ > MAX_OCCLUSION[difficulty]) | (labels.gt_trunc > MAX_TRUNCATION[difficulty])
+                | (np.trunc(labels.gt_height) < MIN_HEIGHT[difficulty]))
     ignored_gt = np.where((valid == 1) & ~too_hard, 0, np.where((valid == 0) | ((valid == 1) & too_hard), 1, -1))
-    ignored_det = np.where(np.trunc(np.abs(frame.det_height)) < MIN_HEIGHT[difficulty], 1, np.where(det_valid, 0, -1))
+    ignored_det = np.where(np.trunc(np.abs(labels.det_height)) < MIN_HEIGHT[difficulty], 1, np.where(det_valid, 0, -1))
     return ignored_gt, ignored_det
 
 
-def gt_min_overlap(frame, cls, protocol):
+def gt_min_overlap(labels, cls, protocol):
     if protocol == "official":
-        return np.full(len(frame.gt_type), OFFICIAL[cls])
-    return np.array([PAPER.get(t, 0.5) for t in frame.gt_type], dtype=np.float64)
+        return np.full(len(labels.gt_type), OFFICIAL[cls])
+    return np.array([PAPER.get(t, 0.5) for t in labels.gt_type], dtype=np.float64)
 
 
 @dataclass
@@ -113,37 +155,45 @@ class Batch:
     n_gt: int
 
 
-def make_batch(frames, cls, difficulty, metric, protocol, dc_threshold):
-    rows, free, n_gt = [], [], 0
-    for f in frames:
-        ig, idet = ignore_flags(f, cls, difficulty, protocol)
-        n_gt += int((ig == 0).sum())
-        mo = gt_min_overlap(f, cls, protocol)
-        ov = f.overlaps[metric]
-        covered = ((f.dc_overlap > dc_threshold).any(1) if metric == "bbox" and f.dc_overlap.size
-                   else np.zeros(len(idet), bool))
-        live = idet != -1
-        matchable = live & ((ov > mo[None]) & (ig != -1)[None]).any(1) if ov.size else np.zeros(len(idet), bool)
-        free.append(f.det_score[live & ~matchable & (idet == 0) & ~covered])
-        if matchable.any():
-            keep_gt = ig != -1
-            rows.append((ov[matchable][:, keep_gt].T, mo[keep_gt], ig[keep_gt], idet[matchable], f.det_score[matchable],
-                         covered[matchable], f.gt_alpha[keep_gt], f.det_alpha[matchable]))
-    G = max((r[0].shape[0] for r in rows), default=0)
-    D = max((r[0].shape[1] for r in rows), default=0)
-    F = len(rows)
+def _pad(frame, slot, values, shape, fill):
+    out = np.full(shape, fill, dtype=np.asarray(values).dtype)
+    out[frame, slot] = values
+    return out
 
-    def pad(index, shape, fill, dtype):
-        out = np.full((F,) + shape, fill, dtype=dtype)
-        for k, r in enumerate(rows):
-            a = r[index]
-            out[(k,) + tuple(slice(0, s) for s in a.shape)] = a
-        return out
 
-    return Batch(pad(0, (G, D), 0.0, np.float64), pad(1, (G,), 1.0, np.float64), pad(2, (G,), -1, np.int8),
-                 pad(3, (D,), -1, np.int8), pad(4, (D,), -np.inf, np.float64), pad(5, (D,), False, bool),
-                 pad(6, (G,), 0.0, np.float64), pad(7, (D,), 0.0, np.float64),
-                 np.sort(np.concatenate(free)) if free else np.zeros(0), n_gt)
+def _compact(keep, *arrays):
+    """Move the kept columns of every row to the left and cut to the longest row; columns past a
+    row's own count hold leftovers (compact `keep` itself to know which)."""
+    width = max(int(keep.sum(1).max(initial=0)), 1)
+    order = np.argsort(~keep, axis=1, kind="stable")[:, :width]
+    return [np.take_along_axis(a, order if a.ndim == 2 else order[:, :, None], 1) for a in arrays]
+
+
+def make_batch(labels, cls, difficulty, metric, protocol, dc_threshold):
+    ig, idet = ignore_flags(labels, cls, difficulty, protocol)
+    mo = gt_min_overlap(labels, cls, protocol)
+    F, D, G = labels.overlaps[metric].shape
+    covered = labels.dc_overlap > (dc_threshold if metric == "bbox" else np.inf)
+    ig_p = _pad(labels.gt_frame, labels.gt_slot, ig.astype(np.int8), (F, G), -1)
+    mo_p = _pad(labels.gt_frame, labels.gt_slot, mo, (F, G), 1.0)
+    idet_p = _pad(labels.det_frame, labels.det_slot, idet.astype(np.int8), (F, D), -1)
+    ov = labels.overlaps[metric]                                                   # (F, D, G)
+    matchable = (idet_p != -1) & ((ov > mo_p[:, None, :]) & (ig_p != -1)[:, None, :]).any(-1)
+    flat_matchable = matchable[labels.det_frame, labels.det_slot]
+    free = labels.det_score[(idet == 0) & ~flat_matchable & ~covered]
+    rows = np.nonzero(matchable.any(1))[0]
+    ov, ig_p, mo_p, idet_p, matchable = ov[rows], ig_p[rows], mo_p[rows], idet_p[rows], matchable[rows]
+    score_p = _pad(labels.det_frame, labels.det_slot, labels.det_score, (F, D), -np.inf)[rows]
+    cov_p = _pad(labels.det_frame, labels.det_slot, covered, (F, D), False)[rows]
+    det_alpha = _pad(labels.det_frame, labels.det_slot, labels.det_alpha, (F, D), 0.0)[rows]
+    gt_alpha = _pad(labels.gt_frame, labels.gt_slot, labels.gt_alpha, (F, G), 0.0)[rows]
+    ig_p, mo_p, gt_alpha, ov_g = _compact(ig_p != -1, ig_p, mo_p, gt_alpha, np.swapaxes(ov, 1, 2))
+    kept, idet_p, score_p, cov_p, det_alpha, ov_gd = _compact(matchable, matchable, idet_p, score_p, cov_p,
+                                                              det_alpha, np.swapaxes(ov_g, 1, 2))
+    idet_p = np.where(kept, idet_p, -1)            # rows with fewer matchable detections: padding
+    score_p = np.where(kept, score_p, -np.inf)
+    return Batch(np.swapaxes(ov_gd, 1, 2), mo_p, ig_p, idet_p, score_p, cov_p,
+                 gt_alpha, det_alpha, np.sort(free), int((ig == 0).sum()))
 
 
 def match(b, thresholds, compute_fp):
@@ -197,9 +247,9 @@ def thresholds_along_recall(scores, n_gt):
     return np.array(chosen)
 
 
-def precision_curves(frames, cls, difficulty, metric, protocol, dc_threshold):
+def precision_curves(labels, cls, difficulty, metric, protocol, dc_threshold):
     """Interpolated precision (and AOS) at the 41 recall samples; zeros past the last."""
-    b = make_batch(frames, cls, difficulty, metric, protocol, dc_threshold)
+    b = make_batch(labels, cls, difficulty, metric, protocol, dc_threshold)
     precision, orientation = np.zeros(N_SAMPLE_PTS), np.zeros(N_SAMPLE_PTS)
     if b.n_gt == 0:
         return precision, orientation
@@ -224,7 +274,7 @@ def average_precision(precision, points):
 
 def evaluate_frames(gt_objects, det_objects, protocol="official", curves=None):
     """gt_objects, det_objects: lists (one per frame) of Object3D. Returns the JSON structure."""
-    frames = [frame_arrays(g, d) for g, d in zip(gt_objects, det_objects)]
+    labels = flatten(gt_objects, det_objects)
     result = {"protocol": protocol, "r11": {}, "r40": {}}
     if protocol == "official":
         classes, metrics = list(OFFICIAL), ("bbox", "aos", "bev", "3d")
@@ -236,7 +286,7 @@ def evaluate_frames(gt_objects, det_objects, protocol="official", curves=None):
             result[key][cls] = {m: [] for m in metrics}
         for metric in METRICS:
             for d in range(3):
-                prec, orient = precision_curves(frames, cls, d, metric, protocol, dc_threshold)
+                prec, orient = precision_curves(labels, cls, d, metric, protocol, dc_threshold)
                 if curves is not None:
                     curves[(cls, metric, DIFFICULTIES[d])] = prec
                 for key, points in (("r11", 11), ("r40", 40)):

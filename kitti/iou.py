@@ -66,65 +66,90 @@ def polygon_intersection_area(a, b):
     return np.where(count >= 3, area, 0.0)
 
 
-def _pairs_that_may_touch(ra, rb):
-    """Index pairs whose circumscribed circles overlap; the others intersect in nothing."""
-    radius_a = np.hypot(ra[:, 2], ra[:, 3]) / 2
-    radius_b = np.hypot(rb[:, 2], rb[:, 3]) / 2
-    dist = np.hypot(ra[:, None, 0] - rb[None, :, 0], ra[:, None, 1] - rb[None, :, 1])
-    return np.nonzero(dist < radius_a[:, None] + radius_b[None, :])
-
-
-def bev_intersection(rects_a, rects_b):
-    """(N, M) intersection areas of BEV rectangles [cx, cy, length, width, angle]."""
-    ra = np.asarray(rects_a, dtype=np.float64).reshape(-1, 5)
-    rb = np.asarray(rects_b, dtype=np.float64).reshape(-1, 5)
-    inter = np.zeros((len(ra), len(rb)))
-    if len(ra) and len(rb):
-        i, j = _pairs_that_may_touch(ra, rb)
-        inter[i, j] = polygon_intersection_area(rect_corners(ra)[i], rect_corners(rb)[j])
+def bev_intersection_pairs(ra, rb):
+    """(P,) intersection areas of BEV rectangles ra[i] and rb[i]; far-apart pairs skip the polygons."""
+    ra = np.asarray(ra, dtype=np.float64).reshape(-1, 5)
+    rb = np.asarray(rb, dtype=np.float64).reshape(-1, 5)
+    inter = np.zeros(len(ra))
+    reach = (np.hypot(ra[:, 2], ra[:, 3]) + np.hypot(rb[:, 2], rb[:, 3])) / 2
+    near = np.nonzero(np.hypot(ra[:, 0] - rb[:, 0], ra[:, 1] - rb[:, 1]) < reach)[0]
+    if len(near):
+        inter[near] = polygon_intersection_area(rect_corners(ra[near]), rect_corners(rb[near]))
     return inter
+
+
+def bev_iou_pairs(ra, rb):
+    """(P,) BEV IoU of rectangle pairs [cx, cy, length, width, angle]."""
+    ra = np.asarray(ra, dtype=np.float64).reshape(-1, 5)
+    rb = np.asarray(rb, dtype=np.float64).reshape(-1, 5)
+    inter = bev_intersection_pairs(ra, rb)
+    return inter / np.maximum(ra[:, 2] * ra[:, 3] + rb[:, 2] * rb[:, 3] - inter, EPS)
+
+
+def iou_3d_pairs(ra, za, rb, zb):
+    """(P,) 3D IoU of pairs: BEV rectangles with vertical extents [bottom, top]."""
+    ra = np.asarray(ra, dtype=np.float64).reshape(-1, 5)
+    rb = np.asarray(rb, dtype=np.float64).reshape(-1, 5)
+    za = np.asarray(za, dtype=np.float64).reshape(-1, 2)
+    zb = np.asarray(zb, dtype=np.float64).reshape(-1, 2)
+    overlap_h = np.clip(np.minimum(za[:, 1], zb[:, 1]) - np.maximum(za[:, 0], zb[:, 0]), 0, None)
+    inter = bev_intersection_pairs(ra, rb) * overlap_h
+    vol_a = ra[:, 2] * ra[:, 3] * (za[:, 1] - za[:, 0])
+    vol_b = rb[:, 2] * rb[:, 3] * (zb[:, 1] - zb[:, 0])
+    return inter / np.maximum(vol_a + vol_b - inter, EPS)
+
+
+def _all_pairs(n, m):
+    i, j = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    return i.ravel(), j.ravel()
 
 
 def bev_iou(rects_a, rects_b):
     """(N, M) bird's-eye-view IoU of rotated rectangles [cx, cy, length, width, angle]."""
     ra = np.asarray(rects_a, dtype=np.float64).reshape(-1, 5)
     rb = np.asarray(rects_b, dtype=np.float64).reshape(-1, 5)
-    inter = bev_intersection(ra, rb)
-    union = (ra[:, 2] * ra[:, 3])[:, None] + (rb[:, 2] * rb[:, 3])[None] - inter
-    return inter / np.maximum(union, EPS)
+    i, j = _all_pairs(len(ra), len(rb))
+    return bev_iou_pairs(ra[i], rb[j]).reshape(len(ra), len(rb))
 
 
 def iou_3d(rects_a, z_a, rects_b, z_b):
     """(N, M) 3D IoU: BEV rectangles with vertical extents z (N, 2) = [bottom, top]."""
-    za = np.asarray(z_a, dtype=np.float64).reshape(-1, 2)
-    zb = np.asarray(z_b, dtype=np.float64).reshape(-1, 2)
     ra = np.asarray(rects_a, dtype=np.float64).reshape(-1, 5)
     rb = np.asarray(rects_b, dtype=np.float64).reshape(-1, 5)
-    overlap_h = np.clip(np.minimum(za[:, None, 1], zb[None, :, 1])
-                        - np.maximum(za[:, None, 0], zb[None, :, 0]), 0, None)
-    inter = bev_intersection(ra, rb) * overlap_h
-    vol_a = ra[:, 2] * ra[:, 3] * (za[:, 1] - za[:, 0])
-    vol_b = rb[:, 2] * rb[:, 3] * (zb[:, 1] - zb[:, 0])
-    return inter / np.maximum(vol_a[:, None] + vol_b[None] - inter, EPS)
+    za = np.asarray(z_a, dtype=np.float64).reshape(-1, 2)
+    zb = np.asarray(z_b, dtype=np.float64).reshape(-1, 2)
+    i, j = _all_pairs(len(ra), len(rb))
+    return iou_3d_pairs(ra[i], za[i], rb[j], zb[j]).reshape(len(ra), len(rb))
+
+
+def camera_vertical_extent(boxes):
+    """[bottom, top] heights of camera boxes (camera y points down; y is the bottom face)."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    return np.column_stack([-boxes[:, 1], -boxes[:, 1] + boxes[:, 3]])
 
 
 def camera_boxes_iou_3d(a, b):
-    """(N, M) 3D IoU of KITTI camera boxes [x, y, z, h, w, l, ry] (y points down)."""
+    """(N, M) 3D IoU of KITTI camera boxes [x, y, z, h, w, l, ry]."""
     from .geometry import camera_bev_rects
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    extent = lambda boxes: np.column_stack([-boxes[:, 1], -boxes[:, 1] + boxes[:, 3]])
-    return iou_3d(camera_bev_rects(a), extent(a), camera_bev_rects(b), extent(b))
+    return iou_3d(camera_bev_rects(a), camera_vertical_extent(a), camera_bev_rects(b), camera_vertical_extent(b))
+
+
+def box2d_iou_pairs(a, b, criterion=-1):
+    """(P,) IoU of image-box pairs x1, y1, x2, y2; criterion 0 divides by a's area (KITTI's)."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    iw = np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0, None)
+    ih = np.clip(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0, None)
+    inter = iw * ih
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    denom = area_a if criterion == 0 else area_a + area_b - inter
+    return inter / np.maximum(denom, EPS)
 
 
 def box2d_iou(a, b, criterion=-1):
     """(N, M) IoU of image boxes x1, y1, x2, y2; criterion 0 divides by a's area (KITTI's)."""
     a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
     b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
-    iw = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
-    ih = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
-    inter = iw * ih
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    denom = area_a[:, None] if criterion == 0 else area_a[:, None] + area_b[None] - inter
-    return inter / np.maximum(denom, EPS)
+    i, j = _all_pairs(len(a), len(b))
+    return box2d_iou_pairs(a[i], b[j], criterion).reshape(len(a), len(b))

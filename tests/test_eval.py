@@ -129,14 +129,19 @@ def reference_statistics(ov, ig_gt, ig_det, scores, alpha_gt, alpha_det, dc_ov, 
     return tp, fp, sim, tps
 
 
+def overlaps_of(f, metric):
+    return f.overlaps[metric][0][:len(f.det_score), :len(f.gt_alpha)]
+
+
 def reference_ap(frames, cls, difficulty, metric):
+    """frames: one kitti.eval.Labels per frame."""
     flags = [ke.ignore_flags(f, cls, difficulty, "official") for f in frames]
     min_ov = ke.OFFICIAL[cls]
     scores, n_gt = [], 0
     for f, (ig, idet) in zip(frames, flags):
         n_gt += int((ig == 0).sum())
-        scores += reference_statistics(f.overlaps[metric], ig, idet, f.det_score, f.gt_alpha, f.det_alpha,
-                                       f.dc_overlap, min_ov, 0, False, False)[3]
+        scores += reference_statistics(overlaps_of(f, metric), ig, idet, f.det_score, f.gt_alpha, f.det_alpha,
+                                       f.dc_overlap[:, None], min_ov, 0, False, False)[3]
     if n_gt == 0:
         return np.zeros(41), np.zeros(41)
     thresholds = ke.thresholds_along_recall(np.array(scores), n_gt)
@@ -144,8 +149,8 @@ def reference_ap(frames, cls, difficulty, metric):
     for t, thr in enumerate(thresholds):
         tp = fp = sim = 0
         for f, (ig, idet) in zip(frames, flags):
-            a, b, c, _ = reference_statistics(f.overlaps[metric], ig, idet, f.det_score, f.gt_alpha, f.det_alpha,
-                                              f.dc_overlap, min_ov, thr, True, metric == "bbox")
+            a, b, c, _ = reference_statistics(overlaps_of(f, metric), ig, idet, f.det_score, f.gt_alpha, f.det_alpha,
+                                              f.dc_overlap[:, None], min_ov, thr, True, metric == "bbox")
             tp, fp, sim = tp + a, fp + b, sim + c
         prec[t] = tp / (tp + fp) if tp + fp else 0
         aos[t] = sim / (tp + fp) if tp + fp else 0
@@ -189,7 +194,7 @@ def random_frames(rng, n):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_vectorised_equals_devkit_loops(seed):
     gts, dets = random_frames(np.random.default_rng(seed), 40)
-    frames = [ke.frame_arrays(g, d) for g, d in zip(gts, dets)]
+    frames = [ke.flatten([g], [d]) for g, d in zip(gts, dets)]
     result = ke.evaluate_frames(gts, dets, "official")
     for cls in ke.OFFICIAL:
         for metric in ke.METRICS:

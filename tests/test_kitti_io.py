@@ -124,3 +124,12 @@ def test_split_files(sample, sample_root):
     assert len(sample.ids("train")) == 3712 and len(sample.ids("val")) == 3769
     assert {"000000", "000003"} <= set(sample.ids("train"))
     assert sample.ids(sample_root / "ImageSets" / "sample.txt") == sample.ids("sample")
+
+
+def test_calibration_singular_transform(sample_root, tmp_path):
+    lines = (sample_root / "training/calib/000001.txt").read_text().splitlines()
+    lines = [("Tr_velo_to_cam: " + " ".join(["0"] * 12)) if l.startswith("Tr_velo_to_cam") else l for l in lines]
+    path = tmp_path / "calib.txt"
+    path.write_text("\n".join(lines))
+    with pytest.raises(kitti.KittiFormatError, match="not an invertible"):
+        kitti.Calibration.from_file(path)

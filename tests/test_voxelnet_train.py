@@ -108,3 +108,24 @@ def test_other_config_in_same_out_is_refused(sample_root, small_run):
     proc = run("voxelnet_keras.train", "--config", "paper", "--data-root", str(sample_root), "--split", "sample",
                "--out", str(small_run), "--epochs", "1")
     assert proc.returncode != 0 and "--overwrite" in proc.stderr
+
+
+def test_kill_9_then_resume_holds_every_epoch_once(sample_root, tmp_path):
+    import signal
+    import time
+    args = [sys.executable, "-m", "voxelnet_keras.train", "--config", "small", "--data-root", str(sample_root),
+            "--split", "sample", "--out", str(tmp_path / "run"), "--epochs", "5", "--batch-size", "2", "--no-augment"]
+    proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None:
+        if (tmp_path / "run" / "history.csv").is_file() and len(history(tmp_path / "run")) >= 2:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_before = len(history(tmp_path / "run"))
+    assert 2 <= done_before < 5
+    resumed = run(*args[2:])
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"resuming {tmp_path / 'run'} after epoch" in resumed.stdout
+    assert [int(r["epoch"]) for r in history(tmp_path / "run")] == [1, 2, 3, 4, 5]

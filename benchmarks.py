@@ -1,0 +1,59 @@
+"""BENCHMARKS.md, written from the JSON the benchmark commands leave in benchmarks/ (never by hand)."""
+import json
+import os
+import platform
+import shutil
+from pathlib import Path
+
+from kitti.io import write_text_atomic
+
+REPO = Path(__file__).resolve().parent
+RESULTS = REPO / "benchmarks"
+PAPER = {"voxelnet_ms": 253, "cnn_ms": 32, "epoch_hours": 4, "gpu": "Colab GPU (paper)"}
+
+
+def machine():
+    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
+    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def result_name(result):
+    parts = [result["command"].split(".")[0], result.get("config") or result.get("arch"), result.get("precision")]
+    return "_".join(str(p) for p in parts if p)
+
+
+def update_benchmarks_md(json_path):
+    RESULTS.mkdir(exist_ok=True)
+    result = json.loads(Path(json_path).read_text())
+    result.setdefault("machine", machine())
+    write_text_atomic(RESULTS / f"{result_name(result)}.json", json.dumps(result, indent=2))
+    write_text_atomic(REPO / "BENCHMARKS.md", render(sorted(RESULTS.glob("*.json"))))
+
+
+def render(paths):
+    lines = ["# Benchmarks", "",
+             "Written by the benchmark commands (`python -m voxelnet_keras.bench`, `python -m resnet_fastai.bench`,",
+             "`python fusion.py ... --timing-json`); each run replaces its own rows. Medians after a warm-up.", ""]
+    for path in paths:
+        r = json.loads(path.read_text())
+        lines += [f"## {path.stem}", "", f"Machine: {r.get('machine', '?')}", ""]
+        if r["command"] == "voxelnet_keras.bench":
+            lines += ["| stage | ms | GFLOP |", "| --- | ---: | ---: |"]
+            for stage, ms in r["ms"].items():
+                g = r["gflop"].get(stage)
+                lines.append(f"| {stage} | {ms:.1f} | {'' if g is None else f'{g:.1f}'} |")
+            lines += ["", f"- paper: {PAPER['voxelnet_ms']} ms per frame on a {PAPER['gpu']}",
+                      f"- dense first middle layer would cost {r['gflop']['dense_first_layer_equivalent']:.0f} GFLOP; "
+                      f"the sparse one costs {r['gflop']['scatter']:.1f}",
+                      f"- training step, batch 1: {r.get('train_step_ms_batch1', float('nan')):.0f} ms",
+                      f"- input pipeline on one core: {r['pipeline_frames_per_s']['one_core']:.1f} frames/s",
+                      f"- peak resident memory: {r['peak_memory_mb']:.0f} MB",
+                      f"- frames: {r['frames']} x {r['repeats']}, median {r['median_points_in_view']} points in view, "
+                      f"{r['median_voxels']} voxels", ""]
+        elif r["command"] == "resnet_fastai.bench":
+            lines += [f"- {r['arch']}, batch {r['batch_size']}, {r['precision']}: **{r['ms_per_image']:.1f} ms per crop** "
+                      f"(paper: {PAPER['cnn_ms']} ms)", ""]
+        elif r["command"] == "fusion":
+            lines += ["| stage | ms |", "| --- | ---: |"] + [f"| {k} | {v:.1f} |" for k, v in r["ms"].items()] + [""]
+    return "\n".join(lines) + "\n"

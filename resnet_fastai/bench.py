@@ -1,0 +1,44 @@
+"""Benchmark the classifier: milliseconds per crop in batches, after a warm-up.
+
+python -m resnet_fastai.bench --arch resnet101 --batch-size 16 --precision fp32|bf16 --json OUT
+"""
+import argparse
+import json
+import time
+
+import numpy as np
+
+from kitti.io import write_text_atomic
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--arch", default="resnet101")
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--precision", choices=["fp32", "bf16"], default="bf16")
+    p.add_argument("--batches", type=int, default=5)
+    p.add_argument("--size", type=int, default=224)
+    p.add_argument("--json", required=True)
+    args = p.parse_args(argv)
+    import torch
+    from fastai.vision.all import create_vision_model
+    from .recipe import ARCHS
+    model = create_vision_model(ARCHS[args.arch], 5, pretrained=False).eval()
+    x = torch.randn(args.batch_size, 3, args.size, args.size)
+    times = []
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.precision == "bf16"):
+        for _ in range(args.batches + 1):
+            start = time.perf_counter()
+            torch.softmax(model(x).float(), -1)
+            times.append(time.perf_counter() - start)
+    result = {"command": "resnet_fastai.bench", "arch": args.arch, "batch_size": args.batch_size,
+              "precision": args.precision, "ms_per_image": 1000 * float(np.median(times[1:])) / args.batch_size,
+              "threads": torch.get_num_threads()}
+    write_text_atomic(args.json, json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+    from benchmarks import update_benchmarks_md
+    update_benchmarks_md(args.json)
+
+
+if __name__ == "__main__":
+    main()

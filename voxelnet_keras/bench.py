@@ -1,0 +1,221 @@
+"""Benchmark VoxelNet: per-stage milliseconds and GFLOP per frame, a training step, the input
+pipeline on one core, peak memory. Medians over frames after a warm-up.
+
+python -m voxelnet_keras.bench --config paper --data-root R --split S --precision fp32|bf16 --json OUT
+"""
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import kitti
+from kitti.io import write_text_atomic
+
+STAGES = ("load", "fov", "voxelize", "vfe", "scatter", "middle", "rpn", "postprocess", "total")
+
+
+def conv_gflop(positions, k, cin, cout):
+    return 2 * positions * k * cin * cout / 1e9
+
+
+def gflop_per_stage(config, n_points, n_voxels):
+    """Multiply-adds x 2 of what the network computes (the sparse first layer as run, not dense)."""
+    from .config import grid_shape
+    D, H, W = grid_shape(config)
+    vfe = config["vfe_channels"]
+    widths = [7] + vfe
+    g_vfe = sum(2 * n_points * cin * (cout // 2) for cin, cout in zip(widths[:-1], widths[1:]))
+    g_vfe = (g_vfe + 2 * n_points * vfe[-1] * vfe[-1]) / 1e9
+    m = config["middle_channels"]
+    d1 = (D + 2 - 3) // 2 + 1
+    d2 = d1 - 2
+    d3 = (d2 + 2 - 3) // 2 + 1
+    g_scatter = 2 * n_voxels * vfe[-1] * 27 * m[0] / 1e9
+    g_middle = conv_gflop(d2 * H * W, 27, m[0], m[1]) + conv_gflop(d3 * H * W, 27, m[1], m[2])
+    g_rpn, h, w, cin = 0.0, H, W, d3 * m[2]
+    ups = []
+    for c, n in config["rpn"]["blocks"]:
+        h, w = h // 2, w // 2
+        g_rpn += conv_gflop(h * w, 9, cin, c) + (n - 1) * conv_gflop(h * w, 9, c, c)
+        ups.append((h, w, c))
+        cin = c
+    up = config["rpn"]["up_channels"]
+    H2, W2 = H // 2, W // 2
+    g_rpn += conv_gflop(H2 * W2, 9, ups[0][2], up)
+    g_rpn += sum(2 * hh * ww * c * up * (H2 // hh) ** 2 / 1e9 for hh, ww, c in ups[1:])
+    anchors = len(config["anchor"]["yaws_deg"])
+    g_rpn += 2 * H2 * W2 * 3 * up * 8 * anchors / 1e9
+    dense_first = conv_gflop(d1 * H * W, 27, vfe[-1], m[0])
+    return {"vfe": g_vfe, "scatter": g_scatter, "middle": g_middle, "rpn": g_rpn,
+            "total": g_vfe + g_scatter + g_middle + g_rpn, "dense_first_layer_equivalent": dense_first}
+
+
+def time_inference(config, weights, data, ids, precision, repeats):
+    from .backend import tf
+    from .postprocess import detect, to_kitti_objects
+    from .predict import Detector
+    from .voxelize import voxelize
+    from .data import finite_points
+    detector = Detector(config, weights, precision) if weights else None
+    if detector is None:
+        from .anchors import make_anchors
+        from .model import build_model
+        from .precision import set_precision
+        set_precision(precision)
+        detector = type("D", (), {})()
+        detector.model, detector.anchors = build_model(config), make_anchors(config)
+    model = detector.model
+    T = config["max_points_per_voxel"]
+
+    @tf.function(reduce_retracing=True)
+    def vfe(inputs):
+        point_mask = tf.range(T)[None, None, :] < inputs["num_points"][..., None]
+        return model.feature_net(tf.cast(inputs["features"], model.compute_dtype), point_mask)
+
+    @tf.function(reduce_retracing=True)
+    def scatter(voxel_features, coords, num_points):
+        return model.middle.first(voxel_features, coords, num_points > 0)
+
+    @tf.function
+    def middle(x):
+        for conv in model.middle.rest:
+            x = conv(x)
+        b, d, h, w, c = (tf.shape(x)[i] for i in range(5))
+        return tf.reshape(tf.transpose(x, [0, 2, 3, 1, 4]), [b, h, w, x.shape[1] * x.shape[4]])
+
+    @tf.function
+    def rpn(x):
+        return model.rpn(x)
+
+    rows, sizes = [], []
+    for frame in ids:
+        for _ in range(repeats):
+            t = {}
+            s = time.perf_counter()
+            calib, shape = data.calib(frame), data.image_shape(frame)
+            points = finite_points(data.velodyne(frame), frame)
+            t["load"] = time.perf_counter() - s
+            s = time.perf_counter()
+            points = points[kitti.fov_mask(points, calib, shape)]
+            t["fov"] = time.perf_counter() - s
+            s = time.perf_counter()
+            v = voxelize(points, config)
+            t["voxelize"] = time.perf_counter() - s
+            inputs = {k: tf.constant(x[None]) for k, x in v.items()}
+            s = time.perf_counter()
+            vf = vfe(inputs)
+            vf.numpy()
+            t["vfe"] = time.perf_counter() - s
+            s = time.perf_counter()
+            grid = scatter(vf, inputs["coords"], inputs["num_points"])
+            grid.numpy()
+            t["scatter"] = time.perf_counter() - s
+            s = time.perf_counter()
+            folded = middle(grid)
+            folded.numpy()
+            t["middle"] = time.perf_counter() - s
+            s = time.perf_counter()
+            score, regression = rpn(folded)
+            score, regression = score[0].numpy(), regression[0].numpy()
+            t["rpn"] = time.perf_counter() - s
+            s = time.perf_counter()
+            boxes, scores = detect(score, regression, detector.anchors, config)
+            to_kitti_objects(boxes, scores, calib, shape)
+            t["postprocess"] = time.perf_counter() - s
+            t["total"] = sum(t.values())
+            rows.append(t)
+            sizes.append((len(points), int(v["num_points"].sum()), len(v["coords"])))
+    warm = rows[1:] if len(rows) > 1 else rows
+    ms = {s: 1000 * float(np.median([r[s] for r in warm])) for s in STAGES}
+    return ms, sizes, model
+
+
+def time_training_step(config, data, ids, precision, steps=3):
+    from .backend import tf
+    import keras
+    from .data import FrameSource
+    from .loss import voxelnet_loss
+    source = FrameSource(data.root, config)
+    model = None
+    from .model import build_model
+    model = build_model(config)
+    optimizer = keras.optimizers.SGD(learning_rate=0.01, momentum=0.9)
+    batches = [{k: tf.constant(v[None]) for k, v in source.example(i).items()} for i in ids[:steps + 1]]
+
+    @tf.function(reduce_retracing=True)
+    def step(batch):
+        with tf.GradientTape() as tape:
+            score, regression = model(batch, training=True)
+            loss, _, _ = voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config)
+        grads = tape.gradient(loss, model.trainable_variables)
+        optimizer.apply(grads, model.trainable_variables)
+        return loss
+
+    times = []
+    for batch in (batches * 2)[:steps + 1]:
+        s = time.perf_counter()
+        float(step(batch))
+        times.append(time.perf_counter() - s)
+    return 1000 * float(np.median(times[1:]))
+
+
+def pipeline_one_core(config_name, root, split, frames):
+    """Frames per second of read + FOV crop + augment + voxelise + targets, pinned to one core."""
+    code = (
+        "import os, sys, time\n"
+        "os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})\n"
+        "from voxelnet_keras.config import load_config\n"
+        "from voxelnet_keras.data import FrameSource\n"
+        f"src = FrameSource({str(root)!r}, load_config({config_name!r}), augment=True)\n"
+        f"ids = (src.data.ids({split!r}) * 20)[:{frames}]\n"
+        "src.example(ids[0])\n"
+        "t = time.perf_counter()\n"
+        "for e, i in enumerate(ids): src.example(i, epoch=e)\n"
+        "print(len(ids) / (time.perf_counter() - t))\n")
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         cwd=Path(__file__).resolve().parents[1])
+    if out.returncode:
+        raise RuntimeError(out.stderr[-2000:])
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", default="paper")
+    p.add_argument("--data-root", required=True)
+    p.add_argument("--split", default="sample")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="bf16")
+    p.add_argument("--weights", help="trained weights (default: a freshly initialised model; the cost is the same)")
+    p.add_argument("--repeats", type=int, default=2, help="runs of each frame")
+    p.add_argument("--no-train-step", action="store_true")
+    p.add_argument("--json", required=True)
+    args = p.parse_args(argv)
+    from .config import load_config
+    config = load_config(args.config)
+    data = kitti.Dataset(args.data_root)
+    ids = data.ids(args.split)
+    ms, sizes, _ = time_inference(config, args.weights, data, ids, args.precision, args.repeats)
+    points, real, voxels = (int(np.median([s[i] for s in sizes])) for i in range(3))
+    result = {"command": "voxelnet_keras.bench", "config": args.config, "precision": args.precision,
+              "frames": len(ids), "repeats": args.repeats, "ms": ms,
+              "gflop": gflop_per_stage(config, real, voxels),
+              "median_points_in_view": points, "median_voxels": voxels}
+    if not args.no_train_step:
+        result["train_step_ms_batch1"] = time_training_step(config, data, ids, args.precision)
+    result["pipeline_frames_per_s"] = {"one_core": pipeline_one_core(args.config, data.root, args.split, 30)}
+    result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    write_text_atomic(args.json, json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+    from benchmarks import update_benchmarks_md
+    update_benchmarks_md(args.json)
+
+
+if __name__ == "__main__":
+    main()
