@@ -47,6 +47,7 @@ def parse_args(argv=None):
     p.add_argument("--presize", type=int, default=460, help="item resize (paper: 460)")
     p.add_argument("--size", type=int, default=224, help="final crop after augmentation (paper: 224)")
     p.add_argument("--lr-find-iters", type=int, default=100, help="mini-batches of each lr_find (fastai: 100)")
+    p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with other settings")
     return p.parse_args(argv)
 
 
@@ -90,21 +91,74 @@ def run_lr_find(learn, out, stage, iterations):
     return {"valley": float(suggestion.valley)}
 
 
-def fit_stage(learn, stage, epochs, lr, suggestion, out):
-    """fit_one_cycle with momentum 0.95 -> 0.85 -> 0.95; records history and the schedule."""
+def plain(value):
+    """fastai's optimizer state with numpy scalars and fastcore lists turned into Python ones."""
+    import numpy as np
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "L":
+        return [plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+class EpochCheckpoint:
+    """After every epoch: model, optimizer, stage, epoch, history and schedule so far, as one
+    tensors-and-numbers file (loadable with torch.load(weights_only=True)), written atomically."""
+
+    def __init__(self, out):
+        self.path = Path(out) / "checkpoint.pth"
+
+    def load(self):
+        import torch
+        return torch.load(self.path, map_location="cpu", weights_only=True) if self.path.is_file() else None
+
+    def save(self, learn, state):
+        import torch
+        tmp = self.path.with_name(f".checkpoint.pth.{os.getpid()}.tmp")
+        opt = learn.opt.state_dict()
+        plain_opt = plain({"state": list(opt["state"]), "hypers": list(opt["hypers"])})
+        torch.save({**state, "model": learn.model.state_dict(), "opt": plain_opt}, tmp)
+        os.replace(tmp, self.path)
+
+
+def history_callback(checkpoint, state, start_epoch):
+    """A fastai callback that records each finished epoch's row and schedule, then checkpoints."""
+    from fastai.callback.core import Callback
+
+    class Record(Callback):
+        order = 90                                  # after the Recorder has logged the epoch
+
+        def after_batch(self):
+            if self.training:
+                hypers = self.opt.hypers[-1]
+                state["schedule"].append({"iteration": len(state["schedule"]), "lr": float(hypers["lr"]),
+                                          "mom": float(hypers["mom"])})
+
+        def after_epoch(self):
+            if self.epoch < start_epoch:
+                return
+            names = list(self.recorder.metric_names[1:-1])
+            state["history"].append(dict(epoch=self.epoch + 1, **dict(zip(names, map(float, self.recorder.values[-1])))))
+            state["epochs_done"] = self.epoch + 1
+            checkpoint.save(self.learn, state)
+
+    return Record()
+
+
+def fit_stage(learn, stage, epochs, lr, state, checkpoint, out):
+    """fit_one_cycle with momentum 0.95 -> 0.85 -> 0.95, from the checkpoint's epoch; writes the
+    history and the schedule as they ran."""
     from .plots import plot_history, plot_schedule
-    if lr == "auto":
-        lr = suggestion["valley"] if stage == "stage1" else slice(suggestion["valley"] / 10, suggestion["valley"])
-    learn.fit_one_cycle(epochs, lr, moms=(0.95, 0.85, 0.95))
-    names = list(learn.recorder.metric_names[1:-1])               # train_loss, valid_loss, metrics
-    history = [dict(epoch=i + 1, **dict(zip(names, map(float, values)))) for i, values in enumerate(learn.recorder.values)]
-    schedule = [{"iteration": i, "lr": float(l), "mom": float(m)}
-                for i, (l, m) in enumerate(zip(learn.recorder.hps["lr"], learn.recorder.hps["mom"]))]
-    write_csv(out / f"history_{stage}.csv", history)
-    write_csv(out / f"schedule_{stage}.csv", schedule)
-    plot_history(history, out / f"loss_{stage}.png", stage)
-    plot_schedule(schedule, out / f"schedule_{stage}.png", stage)
-    return history, lr
+    start = state["epochs_done"]
+    if start < epochs:
+        learn.fit_one_cycle(epochs, lr, moms=(0.95, 0.85, 0.95), start_epoch=start,
+                            cbs=[history_callback(checkpoint, state, start)])
+    write_csv(out / f"history_{stage}.csv", state["history"])
+    write_csv(out / f"schedule_{stage}.csv", state["schedule"])
+    plot_history(state["history"], out / f"loss_{stage}.png", stage)
+    plot_schedule(state["schedule"], out / f"schedule_{stage}.png", stage)
 
 
 def write_csv(path, rows):
@@ -137,6 +191,23 @@ def save_classifier(learn, args, out):
     write_text_atomic(out / "classifier.json", json.dumps(meta, indent=2))
 
 
+def lr_text(lr):
+    return f"{lr.start}:{lr.stop}" if isinstance(lr, slice) else repr(lr)
+
+
+def prepare_out(out, args):
+    """A run folder for these settings: an --out made with other settings is refused."""
+    record = {k: v for k, v in vars(args).items() if k not in ("out", "overwrite")}
+    path = out / "run.json"
+    if path.is_file() and json.loads(path.read_text()) != record:
+        if not args.overwrite:
+            sys.exit(f"error: {out} holds a run with other settings ({path}); use another --out, "
+                     "or --overwrite to start afresh")
+        (out / "checkpoint.pth").unlink(missing_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(path, json.dumps(record, indent=2))
+
+
 def main(argv=None):
     args = parse_args(argv)
     stage1_lr, stage2_lr = parse_lr(args.stage1_lr, "--stage1-lr"), parse_lr(args.stage2_lr, "--stage2-lr")
@@ -148,24 +219,49 @@ def main(argv=None):
     from .plots import plot_confusion
     from .recipe import dataloaders
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_out(out, args)
     set_seed(args.seed, reproducible=True)
     dls = dataloaders(crops, bs=args.bs, seed=args.seed, presize=args.presize, size=args.size)
     learn = build_learner(args, dls)
     set_precision(learn, args.precision)
-    metrics = {"classes": list(dls.vocab), "arch": args.arch, "pretrained": not args.no_pretrained}
-    for stage, epochs, lr in (("stage1", args.stage1_epochs, stage1_lr), ("stage2", args.stage2_epochs, stage2_lr)):
-        if stage == "stage2":
+    checkpoint = EpochCheckpoint(out)
+    saved = checkpoint.load()
+    metrics = json.loads((out / "metrics.json").read_text()) if saved and (out / "metrics.json").is_file() else {}
+    metrics.update({"classes": list(dls.vocab), "arch": args.arch, "pretrained": not args.no_pretrained})
+    stages = (("stage1", args.stage1_epochs, stage1_lr), ("stage2", args.stage2_epochs, stage2_lr))
+    for number, (stage, epochs, lr) in enumerate(stages):
+        if number == 1:
             learn.unfreeze()
-        suggestion = run_lr_find(learn, out, stage, args.lr_find_iters)
-        history, used_lr = fit_stage(learn, stage, epochs, lr, suggestion, out)
+        if saved and saved["stage"] > number:
+            continue                                   # finished before the interruption
+        if saved and saved["stage"] == number:
+            if learn.opt is None:
+                learn.create_opt()
+            learn.model.load_state_dict(saved["model"])
+            from fastcore.foundation import L
+            learn.opt.load_state_dict({"state": saved["opt"]["state"], "hypers": L(saved["opt"]["hypers"])})
+        if saved and saved["stage"] == number and saved["lr"]:
+            state = {k: saved[k] for k in ("stage", "epochs_done", "history", "schedule", "lr_find", "lr")}
+            print(f"resuming {stage} of {out} after epoch {state['epochs_done']}")
+        else:
+            suggestion = run_lr_find(learn, out, stage, args.lr_find_iters)
+            if lr == "auto":
+                lr = suggestion["valley"] if number == 0 else slice(suggestion["valley"] / 10, suggestion["valley"])
+            state = {"stage": number, "epochs_done": 0, "history": [], "schedule": [], "lr_find": suggestion,
+                     "lr": lr_text(lr)}
+        used_lr = parse_lr(state["lr"], "lr") if ":" in state["lr"] else float(state["lr"])
+        fit_stage(learn, stage, epochs, used_lr, state, checkpoint, out)
         cm, scores, ms = evaluate(learn)
-        last = history[-1] if history else {}
+        last = state["history"][-1] if state["history"] else {}
         metrics[stage] = {"train_loss": last.get("train_loss"), "valid_loss": last.get("valid_loss"), **scores,
-                          "lr_find": suggestion, "lr": str(used_lr), "epochs": epochs,
+                          "lr_find": state["lr_find"], "lr": state["lr"], "epochs": epochs,
                           "inference_ms_per_image": ms, "classes": list(dls.vocab)}
         save_classifier(learn, args, out)
         write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
+        saved = None
+        if number == 0:
+            checkpoint.save(learn, {"stage": 1, "epochs_done": 0, "history": [], "schedule": [], "lr_find": {},
+                                    "lr": ""})              # stage 1 done; stage 2 not begun
     plot_confusion(cm, list(dls.vocab), out / "confusion_matrix.png")
     print(json.dumps({s: {k: metrics[s][k] for k in ("accuracy", "f1")} for s in ("stage1", "stage2")}))
     print(f"classifier: {out / 'classifier.pth'}")

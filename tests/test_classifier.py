@@ -109,7 +109,7 @@ def test_schedule_is_a_true_one_cycle(trained_run):
     mom = np.array([float(r["mom"]) for r in rows])
     peak = lr.argmax() / (len(lr) - 1)
     assert 0.2 <= peak <= 0.3 and lr.max() == pytest.approx(3e-3, rel=0.05)   # sampled per iteration
-    assert lr[0] < lr.max() / 10 and lr[-1] < lr.max() / 1000
+    assert lr[0] == pytest.approx(3e-3 / 25) and lr[-1] < lr.max() / 100     # fastai: div 25, div_final 1e5
     assert mom[0] == pytest.approx(0.95) and mom.min() == pytest.approx(0.85, abs=1e-3)
     assert mom[-1] == pytest.approx(0.95, abs=1e-3) and mom.argmin() == lr.argmax()
 
@@ -148,3 +148,41 @@ def test_missing_weights_are_a_clear_error(tmp_path):
 def test_resnet_fastai_never_imports_tensorflow():
     code = "import resnet_fastai, resnet_fastai.train, resnet_fastai.crops, sys; assert 'tensorflow' not in sys.modules"
     assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
+
+
+def test_kill_9_then_resume_continues_the_one_cycle(digits_folder, tmp_path):
+    import signal
+    import time
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out", str(out),
+            "--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "4", "--stage1-lr", "3e-3",
+            "--stage2-epochs", "1", "--stage2-lr", "1e-4:1e-3", "--bs", "32", "--presize", "40", "--size", "32",
+            "--lr-find-iters", "5"]
+    proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    import torch
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            if torch.load(out / "checkpoint.pth", weights_only=True)["epochs_done"] >= 2:
+                break
+        except (FileNotFoundError, RuntimeError, EOFError):
+            pass
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    resumed = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "resuming stage1" in resumed.stdout
+    with open(out / "history_stage1.csv") as f:
+        assert [int(r["epoch"]) for r in csv.DictReader(f)] == [1, 2, 3, 4]
+    with open(out / "schedule_stage1.csv") as f:
+        rows = list(csv.DictReader(f))
+    lr = np.array([float(r["lr"]) for r in rows])
+    # One unbroken cycle: 7 full batches per epoch, the peak once, at about a quarter.
+    assert len(lr) == 4 * (240 // 32) and 0.2 <= lr.argmax() / (len(lr) - 1) <= 0.3 and np.all(np.diff(lr[lr.argmax():]) <= 0)
+
+
+def test_other_settings_in_same_out_are_refused(trained_run, digits_folder):
+    proc = subprocess.run([sys.executable, "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out",
+                           str(trained_run), "--arch", "resnet34"], cwd=REPO, capture_output=True, text=True)
+    assert proc.returncode != 0 and "--overwrite" in proc.stderr

@@ -63,7 +63,10 @@ class RPN(layers.Layer):
         # Deconv(3, s1, p1) is a 3x3 'same' convolution; the others paint k x k patches.
         self.ups = [ConvBNReLU(up_channels, (1, 1), (1, 1)), PatchDeconvBNReLU(up_channels, 2),
                     PatchDeconvBNReLU(up_channels, 4)]
-        self.score = layers.Conv2D(anchors_per_cell, 1, dtype="float32", name="score")
+        # Start every anchor at probability 0.01 (RetinaNet's prior): nearly all anchors are
+        # negative, so the first steps need not push 70,000 scores down from 0.5.
+        self.score = layers.Conv2D(anchors_per_cell, 1, dtype="float32", name="score",
+                                   bias_initializer=keras.initializers.Constant(-4.595))
         self.regression = layers.Conv2D(7 * anchors_per_cell, 1, dtype="float32", name="regression",
                                         kernel_initializer=keras.initializers.RandomNormal(stddev=0.001))
 

@@ -3,21 +3,26 @@ import numpy as np
 
 import kitti
 from kitti.geometry import lidar_bev_rects
-from kitti.iou import bev_iou
+from kitti.iou import bev_iou_pairs
 
 from .targets import decode
 
 
-def rotated_nms(boxes, scores, iou_threshold):
-    """Greedy NMS on BEV IoU of LiDAR boxes; indices kept, best first."""
+def rotated_nms(boxes, scores, iou_threshold, max_keep=None):
+    """Greedy NMS on BEV IoU of LiDAR boxes; indices kept, best first (at most max_keep)."""
     order = np.argsort(-scores, kind="stable")
-    boxes, keep = boxes[order], []
-    suppressed = np.zeros(len(order), bool)
-    iou = bev_iou(lidar_bev_rects(boxes), lidar_bev_rects(boxes))
+    rects = lidar_bev_rects(boxes[order])
+    alive = np.ones(len(order), bool)
+    keep = []
     for i in range(len(order)):
-        if not suppressed[i]:
-            keep.append(order[i])
-            suppressed |= iou[i] > iou_threshold
+        if not alive[i]:
+            continue
+        keep.append(order[i])
+        if max_keep is not None and len(keep) == max_keep:
+            break
+        rest = np.nonzero(alive[i + 1:])[0] + i + 1
+        iou = bev_iou_pairs(np.repeat(rects[i:i + 1], len(rest), 0), rects[rest])
+        alive[rest[iou > iou_threshold]] = False
     return np.array(keep, dtype=np.int64)
 
 
@@ -34,7 +39,7 @@ def detect(score_logits, regression, anchors, config, score_threshold=None):
     candidates = np.nonzero(scores >= threshold)[0]
     candidates = candidates[np.argsort(-scores[candidates], kind="stable")[:inf["pre_nms_top_k"]]]
     boxes = decode(np.asarray(regression, np.float64).reshape(-1, 7)[candidates], flat_anchors[candidates])
-    keep = rotated_nms(boxes, scores[candidates], inf["nms_iou"])[:inf["max_detections"]]
+    keep = rotated_nms(boxes, scores[candidates], inf["nms_iou"], inf["max_detections"])
     return boxes[keep], scores[candidates][keep]
 
 
