@@ -92,7 +92,7 @@ class Fusion:
         from resnet_fastai import Classifier
         try:
             self.detector = Detector(self.config, voxelnet_weights, precision)
-            self.classifier = Classifier.load(classifier_file)
+            self.classifier = Classifier.load(classifier_file, precision=precision)
         except (FileNotFoundError, ValueError) as err:
             raise UserError(str(err)) from None
 
@@ -339,7 +339,10 @@ def main(argv=None):
             warm = runs[1:] if len(runs) > 1 else runs
             ms = {s: 1000 * float(np.median([t.get(s, 0) for t in warm])) for s in STAGES}
             ms["total"] = float(sum(ms.values()))
-            write_text_atomic(args.timing_json, json.dumps({"ms": ms, "runs": len(warm)}, indent=2))
+            write_text_atomic(args.timing_json, json.dumps({"command": "fusion", "precision": args.precision,
+                                                            "ms": ms, "runs": len(warm)}, indent=2))
+            from benchmarks import update_benchmarks_md
+            update_benchmarks_md(args.timing_json)
         print(f"outputs in {out}/")
         return 0
     except (UserError, ValueError, FileNotFoundError) as err:   # KittiFormatError is a ValueError

@@ -23,15 +23,15 @@ def main(argv=None):
     import torch
     from fastai.vision.all import create_vision_model
     from .recipe import ARCHS
-    model = create_vision_model(ARCHS[args.arch], 5, pretrained=False).eval()
-    x = torch.randn(args.batch_size, 3, args.size, args.size)
+    model = create_vision_model(ARCHS[args.arch], 5, pretrained=False).eval().to(memory_format=torch.channels_last)
+    x = torch.randn(args.batch_size, 3, args.size, args.size).contiguous(memory_format=torch.channels_last)
     times = []
     with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.precision == "bf16"):
         for _ in range(args.batches + 1):
             start = time.perf_counter()
             torch.softmax(model(x).float(), -1)
             times.append(time.perf_counter() - start)
-    result = {"command": "resnet_fastai.bench", "arch": args.arch, "batch_size": args.batch_size,
+    result = {"command": "resnet_fastai.bench", "arch": args.arch, "batch_size": args.batch_size, "memory": "channels_last",
               "precision": args.precision, "ms_per_image": 1000 * float(np.median(times[1:])) / args.batch_size,
               "threads": torch.get_num_threads()}
     write_text_atomic(args.json, json.dumps(result, indent=2))

@@ -8,15 +8,19 @@ import numpy as np
 class Classifier:
     """`Classifier.load(run_or_weights)`; `.predict(images)` -> (class names, probabilities)."""
 
-    def __init__(self, model, classes, presize, size, batch_size=16):
-        self.model, self.classes = model.eval(), list(classes)
+    def __init__(self, model, classes, presize, size, batch_size=16, precision="fp32"):
+        import torch
+        # channels-last halves the CPU time of oneDNN's convolutions (measured: BENCHMARKS.md)
+        self.model, self.classes = model.eval().to(memory_format=torch.channels_last), list(classes)
+        self.precision = precision
         self.presize, self.size, self.batch_size = presize, size, batch_size
         from .recipe import validation_pipelines
         self.item, self.batch = validation_pipelines(presize, size)
 
     @classmethod
-    def load(cls, path, device="cpu"):
-        """`path`: a run folder, or its classifier.pth (classifier.json beside it)."""
+    def load(cls, path, device="cpu", precision="fp32"):
+        """`path`: a run folder, or its classifier.pth (classifier.json beside it); `precision`
+        bf16 or fp16 runs the network under autocast."""
         import torch
         from fastai.vision.all import create_vision_model
         from .recipe import ARCHS
@@ -33,7 +37,7 @@ class Classifier:
             model.load_state_dict(state)
         except Exception as err:  # torch raises several types for a corrupt or foreign file
             raise ValueError(f"cannot load classifier weights {weights}: {err}") from None
-        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"])
+        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"], precision=precision)
 
     def preprocess(self, images):
         import torch
@@ -45,10 +49,12 @@ class Classifier:
         """(N, classes) softmax probabilities of RGB uint8 arrays of any size, in batches."""
         import torch
         out = []
-        with torch.inference_mode():
+        device = next(self.model.parameters()).device.type
+        dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(self.precision)
+        with torch.inference_mode(), torch.autocast(device, dtype=dtype or torch.bfloat16, enabled=dtype is not None):
             for start in range(0, len(images), self.batch_size):
-                x = self.preprocess(images[start:start + self.batch_size])
-                out.append(torch.softmax(self.model(x), -1).float().numpy())
+                x = self.preprocess(images[start:start + self.batch_size]).contiguous(memory_format=torch.channels_last)
+                out.append(torch.softmax(self.model(x).float(), -1).numpy())
         return np.concatenate(out) if out else np.zeros((0, len(self.classes)))
 
     def predict(self, images):

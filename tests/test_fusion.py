@@ -125,3 +125,20 @@ def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tm
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
+
+
+def test_paper_tables_from_real_runs(small_run, sample_classifier, sample_root, tmp_path):
+    proc = subprocess.run([sys.executable, "paper_tables.py", "--voxelnet-run", str(small_run), "--classifier-run",
+                           str(sample_classifier), "--data-root", str(sample_root), "--split", "sample", "--out",
+                           str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    tables = json.loads((tmp_path / "tables.json").read_text())
+    assert tables["table_3_1"]["paper"] == {"easy": 75.52, "moderate": 54.73, "hard": 53.92, "inference_ms": 253}
+    assert set(tables["table_3_1"]["ours"]) >= {"easy", "moderate", "hard", "inference_ms"}
+    assert tables["table_3_1"]["ours"]["inference_ms"] > 0
+    for name in ("table_3_2", "table_3_3"):
+        assert set(tables[name]["ours"]) == {"train_loss", "valid_loss", "accuracy", "precision", "recall", "f1"}
+        assert all(v is not None for v in tables[name]["ours"].values())
+    assert set(tables["table_3_4"]["ours"]) == {"Car", "Pedestrian", "Cyclist", "Truck", "Van"}
+    assert "Table 3.1" in (tmp_path / "tables.md").read_text()
+    assert (tmp_path / "loss.png").is_file() and (tmp_path / "confusion_matrix.png").is_file()

@@ -37,7 +37,10 @@ class Detector:
             self.model.load_weights(weights)
         except Exception as err:  # h5py and Keras raise many types for a bad file
             raise ValueError(f"cannot load VoxelNet weights {weights} for config {config['name']!r}: {err}") from None
-        self.forward = tf.function(lambda inputs: self.model(inputs, training=False), reduce_retracing=True)
+        # BatchNorm at inference: each frame's own statistics ("frame", as training with micro-batches
+        # of one frame sees them) or the moving averages ("moving"); see README deviations.
+        frame_statistics = config["inference"].get("batchnorm", "frame") == "frame"
+        self.forward = tf.function(lambda inputs: self.model(inputs, training=frame_statistics), reduce_retracing=True)
 
     def detect_points(self, points, calib, image_shape, score_threshold=None, timing=None):
         """FOV-cropped points -> (LiDAR boxes, scores, KITTI objects)."""

@@ -44,6 +44,14 @@ def learning_rate(train_cfg, epoch):
     return train_cfg["learning_rate"] if epoch <= train_cfg["lr_drop_epoch"] else train_cfg["learning_rate_after_drop"]
 
 
+def make_optimizer(keras, train_cfg):
+    """SGD with momentum (the paper's), or Adam where a config asks for it (the demo's)."""
+    if train_cfg.get("optimizer", "sgd") == "adam":
+        return keras.optimizers.Adam(learning_rate=train_cfg["learning_rate"], global_clipnorm=train_cfg["clipnorm"])
+    return keras.optimizers.SGD(learning_rate=train_cfg["learning_rate"], momentum=train_cfg["momentum"],
+                                global_clipnorm=train_cfg["clipnorm"])
+
+
 def batch_plan(train_cfg, batch_size, accum_steps):
     """(micro-batch, accumulation steps): the effective batch (default the config's, 16) split
     into `accum_steps` micro-batches (default: micro-batches of one frame)."""
@@ -102,8 +110,7 @@ def main(argv=None):
     val_ids = val_source.data.ids(args.val_split) if val_source else []
 
     model = build_model(config, batch_size=micro)
-    optimizer = keras.optimizers.SGD(learning_rate=train_cfg["learning_rate"], momentum=train_cfg["momentum"],
-                                     global_clipnorm=train_cfg["clipnorm"])
+    optimizer = make_optimizer(keras, train_cfg)
     if args.precision == "fp16":
         optimizer = keras.optimizers.LossScaleOptimizer(optimizer)
     optimizer.build(model.trainable_variables)

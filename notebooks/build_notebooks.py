@@ -1,0 +1,107 @@
+"""Writes the Colab notebooks of this folder from the cells below (run it after editing them)."""
+import nbformat
+from pathlib import Path
+
+HERE = Path(__file__).parent
+REPO_URL = "https://github.com/OWNER/lidar-camera-fusion"   # set to your fork before opening in Colab
+
+SETUP = f'''# Colab set-up: clone, install what Colab lacks (never Colab's own TensorFlow and torch), mount Drive.
+import os, subprocess, sys
+IN_COLAB = "google.colab" in sys.modules
+if IN_COLAB:
+    if os.environ.get("MOUNT_DRIVE", "1") == "1":
+        from google.colab import drive
+        drive.mount("/content/drive")
+    if not os.path.isdir("/content/repo"):
+        subprocess.run(["git", "clone", "{REPO_URL}", "/content/repo"], check=True)
+    os.chdir("/content/repo")
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "fastai", "opencv-python-headless"], check=True)
+else:
+    os.chdir(os.environ.get("REPO_ROOT", os.path.abspath("..")))
+sys.path.insert(0, os.getcwd())
+print("working in", os.getcwd())'''
+
+PARAMS = '''# Parameters. SMOKE=1 runs every step on synthetic data with tiny epochs (the test suite does).
+import os
+SMOKE = os.environ.get("SMOKE") == "1"
+DRIVE = "/content/drive/MyDrive/fusion" if "google.colab" in __import__("sys").modules else "runs_nb"
+WORK = os.environ.get("NOTEBOOK_WORK", DRIVE)          # runs live here: on Drive they survive a disconnect
+DATA_ROOT = os.path.join(WORK, "synth") if SMOKE else os.environ.get("KITTI_ROOT", "/content/drive/MyDrive/kitti")
+SPLIT_TRAIN, SPLIT_VAL = ("train", "val")
+os.makedirs(WORK, exist_ok=True)
+def sh(*args):
+    """Run a step; its output streams here; a failure stops the notebook."""
+    import subprocess, sys
+    print("$", " ".join(map(str, args)))
+    subprocess.run([sys.executable, *map(str, args)], check=True)'''
+
+NOTEBOOKS = {
+    "01_prepare_data.ipynb": [
+        "# 1. Prepare the data\nKITTI from Google Drive (or synthetic KITTI in smoke mode), a FOV check, the crops and class counts.",
+        SETUP, PARAMS,
+        '''if SMOKE and not os.path.isdir(os.path.join(DATA_ROOT, "training")):
+    sh("-m", "kitti.synth", "--out", DATA_ROOT, "--frames", 8, "--seed", 0)''',
+        '''import kitti, numpy as np
+data = kitti.Dataset(DATA_ROOT)
+frame = data.ids(SPLIT_TRAIN)[0]
+points, calib = data.velodyne(frame), data.calib(frame)
+mask = kitti.fov_mask(points, calib, data.image(frame).shape)
+print(f"frame {frame}: {len(points)} points, {mask.mean():.1%} in the camera's view (the paper keeps only those)")''',
+        '''sh("-m", "resnet_fastai.crops", "--data-root", DATA_ROOT, "--split", SPLIT_TRAIN, "--out", os.path.join(WORK, "crops"),
+   "--per-class", 1000)
+from IPython.display import Image, display
+display(Image(os.path.join(WORK, "crops", "class_counts.png")))''',
+    ],
+    "02_train_voxelnet.ipynb": [
+        "# 2. Train VoxelNet\nThe paper's schedule (SGD 0.01 for 30 epochs, 0.001 for 5, effective batch 16). Rerun the cell after a disconnect: it resumes.",
+        SETUP, PARAMS,
+        '''config, epochs, precision = ("small", 1, "fp32") if SMOKE else ("paper", 35, "fp16")
+sh("-m", "voxelnet_keras.train", "--config", config, "--data-root", DATA_ROOT, "--split", SPLIT_TRAIN,
+   "--val-split", SPLIT_VAL, "--out", os.path.join(WORK, "voxelnet"), "--epochs", epochs, "--precision", precision,
+   *(["--batch-size", 2] if SMOKE else ["--accum-steps", 4]))''',
+        '''from IPython.display import Image, display
+display(Image(os.path.join(WORK, "voxelnet", "loss.png")))''',
+    ],
+    "03_train_classifier.ipynb": [
+        "# 3. Train the classifier\n`Resize(460)`, `aug_transforms(size=224)`, `lr_find`, `fit_one_cycle(60, 3e-3)` frozen, then `unfreeze` and `fit_one_cycle(100, slice(1e-6, 1e-5))`. Resumes after a disconnect.",
+        SETUP, PARAMS,
+        '''args = (["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", 1, "--stage2-epochs", 1, "--bs", 8,
+         "--presize", 48, "--size", 32, "--lr-find-iters", 5] if SMOKE else [])
+sh("-m", "resnet_fastai.train", "--crops", os.path.join(WORK, "crops"), "--out", os.path.join(WORK, "classifier"), *args)''',
+        '''import json
+print(json.dumps(json.load(open(os.path.join(WORK, "classifier", "metrics.json")))["stage2"], indent=1)[:800])''',
+    ],
+    "04_fuse.ipynb": [
+        "# 4. Fuse and look at frames",
+        SETUP, PARAMS,
+        '''import kitti
+frame = kitti.Dataset(DATA_ROOT).ids(SPLIT_VAL)[0]
+sh("fusion.py", "--frame", frame, "--data-root", DATA_ROOT, "--voxelnet-weights",
+   os.path.join(WORK, "voxelnet", "voxelnet.weights.h5"), "--classifier-weights", os.path.join(WORK, "classifier"),
+   "--out", os.path.join(WORK, "fused"), *(["--score-threshold", 0.05] if SMOKE else []))
+from IPython.display import Image, display
+display(Image(os.path.join(WORK, "fused", f"{frame}.png")))
+display(Image(os.path.join(WORK, "fused", f"{frame}_bev.png")))''',
+    ],
+    "05_paper_tables.ipynb": [
+        "# 5. Reproduce the paper's tables",
+        SETUP, PARAMS,
+        '''sh("paper_tables.py", "--voxelnet-run", os.path.join(WORK, "voxelnet"), "--classifier-run", os.path.join(WORK, "classifier"),
+   "--data-root", DATA_ROOT, "--split", SPLIT_VAL, "--out", os.path.join(WORK, "tables"))
+from IPython.display import Markdown, display
+display(Markdown(open(os.path.join(WORK, "tables", "tables.md")).read()))''',
+    ],
+}
+
+
+def build():
+    for name, cells in NOTEBOOKS.items():
+        nb = nbformat.v4.new_notebook()
+        nb.cells = [nbformat.v4.new_markdown_cell(cells[0])] + [nbformat.v4.new_code_cell(c) for c in cells[1:]]
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        nb.metadata["colab"] = {"provenance": []}
+        nbformat.write(nb, HERE / name)
+
+
+if __name__ == "__main__":
+    build()

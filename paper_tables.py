@@ -1,0 +1,155 @@
+"""Rerun the paper's tables from a VoxelNet run and a classifier run.
+
+    python paper_tables.py --voxelnet-run RUN --classifier-run RUN --data-root R --split S --out DIR
+
+Evaluates what is not yet evaluated (VoxelNet predictions, the fusion), then writes
+DIR/tables.md and DIR/tables.json: Table 3.1 (VoxelNet AP, paper protocol, and inference ms),
+Tables 3.2 and 3.3 (classifier after stage 1 and 2), Table 3.4 (per-class accuracy), each as
+{"paper": ..., "ours": ...}, the fused AP, and the run's figures copied beside.
+"""
+import argparse
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
+import numpy as np
+
+import kitti
+from kitti.io import write_text_atomic
+
+PAPER = {
+    "table_3_1": {"easy": 75.52, "moderate": 54.73, "hard": 53.92, "inference_ms": 253},
+    "table_3_2": {"train_loss": .3259, "valid_loss": .2580, "accuracy": .9170, "precision": .9197, "recall": .9174,
+                  "f1": .9167},
+    "table_3_3": {"train_loss": .2238, "valid_loss": .2262, "accuracy": .9360, "precision": .9362, "recall": .9364,
+                  "f1": .9357},
+    "table_3_4": {"Car": .9505, "Pedestrian": .9560, "Cyclist": .9223, "Truck": .9760, "Van": .8514},
+}
+FIGURES = {"voxelnet": ["loss.png"],
+           "classifier": ["lr_find_stage1.png", "lr_find_stage2.png", "loss_stage1.png", "loss_stage2.png",
+                          "schedule_stage1.png", "schedule_stage2.png", "confusion_matrix.png"]}
+CLASSIFIER_KEYS = ("train_loss", "valid_loss", "accuracy", "precision", "recall", "f1")
+
+
+def voxelnet_table(run, data, ids, out):
+    """Predict the split (unless done), evaluate with the paper's protocol: Table 3.1."""
+    from voxelnet_keras.config import load_config
+    from voxelnet_keras.predict import Detector
+    results = out / "voxelnet_results"
+    timing_path = results / "timing.json"
+    if not timing_path.is_file():
+        detector = Detector(load_config(str(run / "config.json")), run / "voxelnet.weights.h5")
+        totals = []
+        for frame in ids:
+            timing = {}
+            _, _, objects = detector.detect_frame(data, frame, timing=timing)
+            kitti.write_labels(results / f"{frame}.txt", objects)
+            totals.append(sum(timing.values()))
+        write_text_atomic(timing_path, json.dumps({"ms": 1000 * float(np.median(totals[1:] or totals))}))
+    from kitti.eval import evaluate_frames
+    scores = evaluate_frames([data.labels(i) for i in ids],
+                             [kitti.read_labels(results / f"{i}.txt", need_score=True) for i in ids], "paper")
+    easy, moderate, hard = scores["r40"]["All"]["bev"]
+    return {"easy": easy, "moderate": moderate, "hard": hard,
+            "inference_ms": json.loads(timing_path.read_text())["ms"], "r11": scores["r11"]["All"]["bev"]}
+
+
+def classifier_tables(run):
+    metrics = json.loads((run / "metrics.json").read_text())
+    stage = lambda s: {k: metrics[s][k] for k in CLASSIFIER_KEYS}
+    per_class = metrics["stage2"]["per_class_accuracy"]
+    return stage("stage1"), stage("stage2"), {c: per_class.get(c) for c in PAPER["table_3_4"]}, \
+        metrics["stage2"]["inference_ms_per_image"]
+
+
+def fused_ap(voxelnet_run, classifier_run, data, ids, out):
+    """Fuse the split (unless done) and score it: official per class and paper protocol."""
+    from fusion import Fusion, evaluate_split, to_objects
+    fused = out / "fused_results"
+    if not all((fused / f"{i}.txt").is_file() for i in ids):
+        fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run)
+        for frame in ids:
+            detections, _, _ = fusion.run(data, frame)
+            kitti.write_labels(fused / f"{frame}.txt", to_objects(detections))
+    scores = evaluate_split(data, ids, fused)
+    return {"official_r40_moderate": {c: scores["official"]["r40"][c]["3d"][1] for c in ("Car", "Pedestrian", "Cyclist")},
+            "official_r40_moderate_bbox": {c: scores["official"]["r40"][c]["bbox"][1]
+                                           for c in ("Car", "Pedestrian", "Cyclist")},
+            "paper_r40_bev": scores["paper"]["r40"]["All"]["bev"]}
+
+
+def render(tables, about):
+    def row(name, values, keys, fmt):
+        return f"| {name} | " + " | ".join("-" if values.get(k) is None else fmt.format(values[k]) for k in keys) + " |"
+    t31, keys31 = tables["table_3_1"], ("easy", "moderate", "hard", "inference_ms")
+    lines = ["# The paper's tables, rerun", "", about, "",
+             "## Table 3.1: VoxelNet AP (paper protocol, BEV, R40) and inference time", "",
+             "| | easy | moderate | hard | ms |", "| --- | ---: | ---: | ---: | ---: |",
+             row("paper", t31["paper"], keys31, "{:.2f}"), row("ours", t31["ours"], keys31, "{:.2f}"), ""]
+    for name, title in (("table_3_2", "Table 3.2: classifier after stage 1"),
+                        ("table_3_3", "Table 3.3: classifier after stage 2")):
+        lines += [f"## {title}", "", "| | " + " | ".join(CLASSIFIER_KEYS) + " |", "| --- |" + " ---: |" * 6,
+                  row("paper", tables[name]["paper"], CLASSIFIER_KEYS, "{:.4f}"),
+                  row("ours", tables[name]["ours"], CLASSIFIER_KEYS, "{:.4f}"), ""]
+    keys34 = tuple(PAPER["table_3_4"])
+    lines += ["## Table 3.4: per-class accuracy", "", "| | " + " | ".join(keys34) + " |", "| --- |" + " ---: |" * 5,
+              row("paper", tables["table_3_4"]["paper"], keys34, "{:.4f}"),
+              row("ours", tables["table_3_4"]["ours"], keys34, "{:.4f}"), "",
+              "## The fused system (not in the paper)", "",
+              f"Official protocol, moderate, R40, 3D AP: {tables['fused']['official_r40_moderate']}; "
+              f"2D AP: {tables['fused']['official_r40_moderate_bbox']}; paper protocol BEV (R40): "
+              f"{tables['fused']['paper_r40_bev']}", ""]
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--voxelnet-run", required=True)
+    p.add_argument("--classifier-run", required=True)
+    p.add_argument("--data-root", required=True)
+    p.add_argument("--split", required=True)
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    voxelnet_run, classifier_run, out = Path(args.voxelnet_run), Path(args.classifier_run), Path(args.out)
+    try:
+        for path in (voxelnet_run / "voxelnet.weights.h5", voxelnet_run / "config.json",
+                     classifier_run / "metrics.json", classifier_run / "classifier.pth"):
+            if not path.is_file():
+                raise FileNotFoundError(f"{path} not found: is that a finished training run?")
+        data = kitti.Dataset(args.data_root)
+        ids = data.ids(args.split)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    stage1, stage2, per_class, cnn_ms = classifier_tables(classifier_run)
+    tables = {"table_3_1": {"paper": PAPER["table_3_1"], "ours": voxelnet_table(voxelnet_run, data, ids, out)},
+              "table_3_2": {"paper": PAPER["table_3_2"], "ours": stage1},
+              "table_3_3": {"paper": PAPER["table_3_3"], "ours": stage2},
+              "table_3_4": {"paper": PAPER["table_3_4"], "ours": per_class},
+              "fused": fused_ap(voxelnet_run, classifier_run, data, ids, out),
+              "classifier_inference_ms": {"paper": 32, "ours": cnn_ms}}
+    about = (f"Ours: data root `{data.root}`, split `{args.split}` ({len(ids)} frames); VoxelNet run "
+             f"`{voxelnet_run}`, classifier run `{classifier_run}`; made on {platform.processor() or platform.machine()} "
+             f"with {os.cpu_count()} cores. The paper: KITTI val, Colab GPU.")
+    tables["about"] = about
+    write_text_atomic(out / "tables.json", json.dumps(tables, indent=2))
+    write_text_atomic(out / "tables.md", render(tables, about))
+    for run, kind in ((voxelnet_run, "voxelnet"), (classifier_run, "classifier")):
+        for name in FIGURES[kind]:
+            if (run / name).is_file():
+                shutil.copy(run / name, out / name)
+    print(render(tables, about))
+    print(f"written in {time.perf_counter() - start:.0f} s: {out / 'tables.md'}, {out / 'tables.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""Every notebook runs top to bottom in smoke mode (synthetic data, tiny epochs), in order."""
+import os
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
+
+
+def test_notebooks_are_built_from_their_source():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("build_notebooks", REPO / "notebooks" / "build_notebooks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert sorted(module.NOTEBOOKS) == [p.name for p in NOTEBOOKS]
+    for path in NOTEBOOKS:
+        cells = [c.source for c in nbformat.read(path, as_version=4).cells]
+        assert cells == module.NOTEBOOKS[path.name], f"{path.name} is stale: run notebooks/build_notebooks.py"
+
+
+def test_every_notebook_runs_in_smoke_mode(tmp_path, monkeypatch):
+    monkeypatch.setenv("SMOKE", "1")
+    monkeypatch.setenv("NOTEBOOK_WORK", str(tmp_path))
+    monkeypatch.setenv("REPO_ROOT", str(REPO))
+    for path in NOTEBOOKS:
+        nb = nbformat.read(path, as_version=4)
+        NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(REPO / "notebooks")}}).execute()
+    assert (tmp_path / "tables" / "tables.md").is_file()
