@@ -1,8 +1,8 @@
 """`python fusion.py --demo`: synthetic KITTI and two small models, made on first use and cached.
 
-The first run writes 130 synthetic frames (kitti.synth), trains the `small` VoxelNet on their
-train split and a ResNet-18 (no download: random initialisation) on their crops, all on the
-CPU; later runs find everything in .cache/demo and go straight to the fusion.
+The first run writes 130 synthetic frames (kitti.synth), trains the `demo` VoxelNet (the small
+grid, Adam) on their train split and a ResNet-18 (no download: random initialisation) on their
+crops, all on the CPU; later runs find everything in .cache/demo and go straight to the fusion.
 """
 import json
 import shutil
@@ -33,7 +33,7 @@ def prepare_demo(cache=CACHE):
         from kitti import synth
         synth.generate(data, FRAMES, seed=0, progress=True)
     if not (voxelnet / "voxelnet.weights.h5").is_file() or not (voxelnet / "done").is_file():
-        print("demo: training the small VoxelNet on the synthetic train split")
+        print("demo: training the demo VoxelNet on the synthetic train split")
         from voxelnet_keras import train
         train.main(["--data-root", str(data), "--out", str(voxelnet), *VOXELNET_ARGS])
         (voxelnet / "done").touch()

@@ -58,40 +58,41 @@ def gflop_per_stage(config, n_points, n_voxels):
 
 def time_inference(config, weights, data, ids, precision, repeats):
     from .backend import tf
+    from .anchors import make_anchors
+    from .data import finite_points
+    from .model import build_model
     from .postprocess import detect, to_kitti_objects
+    from .precision import set_precision
     from .predict import Detector
     from .voxelize import voxelize
-    from .data import finite_points
-    detector = Detector(config, weights, precision) if weights else None
-    if detector is None:
-        from .anchors import make_anchors
-        from .model import build_model
-        from .precision import set_precision
+    if weights:
+        detector = Detector(config, weights, precision)
+        model, anchors = detector.model, detector.anchors
+    else:                                   # an untrained model costs the same
         set_precision(precision)
-        detector = type("D", (), {})()
-        detector.model, detector.anchors = build_model(config), make_anchors(config)
-    model = detector.model
+        model, anchors = build_model(config), make_anchors(config)
     T = config["max_points_per_voxel"]
+    frame_stats = config["inference"].get("batchnorm", "frame") == "frame"   # as Detector runs it
 
     @tf.function(reduce_retracing=True)
     def vfe(inputs):
         point_mask = tf.range(T)[None, None, :] < inputs["num_points"][..., None]
-        return model.feature_net(tf.cast(inputs["features"], model.compute_dtype), point_mask)
+        return model.feature_net(tf.cast(inputs["features"], model.compute_dtype), point_mask, training=frame_stats)
 
     @tf.function(reduce_retracing=True)
     def scatter(voxel_features, coords, num_points):
-        return model.middle.first(voxel_features, coords, num_points > 0)
+        return model.middle.first(voxel_features, coords, num_points > 0, training=frame_stats)
 
     @tf.function
     def middle(x):
         for conv in model.middle.rest:
-            x = conv(x)
+            x = conv(x, training=frame_stats)
         b, d, h, w, c = (tf.shape(x)[i] for i in range(5))
         return tf.reshape(tf.transpose(x, [0, 2, 3, 1, 4]), [b, h, w, x.shape[1] * x.shape[4]])
 
     @tf.function
     def rpn(x):
-        return model.rpn(x)
+        return model.rpn(x, training=frame_stats)
 
     rows, sizes = [], []
     for frame in ids:
@@ -125,7 +126,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
             score, regression = score[0].numpy(), regression[0].numpy()
             t["rpn"] = time.perf_counter() - s
             s = time.perf_counter()
-            boxes, scores = detect(score, regression, detector.anchors, config)
+            boxes, scores = detect(score, regression, anchors, config)
             to_kitti_objects(boxes, scores, calib, shape)
             t["postprocess"] = time.perf_counter() - s
             t["total"] = sum(t.values())
@@ -141,9 +142,8 @@ def time_training_step(config, data, ids, precision, steps=3):
     import keras
     from .data import FrameSource
     from .loss import voxelnet_loss
-    source = FrameSource(data.root, config)
-    model = None
     from .model import build_model
+    source = FrameSource(data.root, config)
     model = build_model(config)
     optimizer = keras.optimizers.SGD(learning_rate=0.01, momentum=0.9)
     batches = [{k: tf.constant(v[None]) for k, v in source.example(i).items()} for i in ids[:steps + 1]]
