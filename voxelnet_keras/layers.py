@@ -12,8 +12,8 @@ import keras
 from keras import layers
 
 
-class MaskedBatchNorm(layers.Layer):
-    """BatchNorm over the last axis, statistics in float32 (optionally over masked entries only)."""
+class PointBatchNorm(layers.Layer):
+    """BatchNorm over the last axis of a flat list of real points, statistics in float32."""
 
     def __init__(self, momentum=0.99, epsilon=1e-3, **kwargs):
         super().__init__(**kwargs)
@@ -26,14 +26,10 @@ class MaskedBatchNorm(layers.Layer):
         self.moving_mean = self.add_weight(shape=(c,), initializer="zeros", trainable=False, name="moving_mean")
         self.moving_var = self.add_weight(shape=(c,), initializer="ones", trainable=False, name="moving_var")
 
-    def call(self, x, mask=None, training=False):
+    def call(self, x, training=False):
         x32 = tf.cast(x, tf.float32)
         if training:
-            m = tf.ones_like(x32[..., :1]) if mask is None else tf.cast(mask, tf.float32)
-            count = tf.maximum(tf.reduce_sum(m), 1.0)
-            axes = list(range(len(x.shape) - 1))
-            mean = tf.reduce_sum(x32 * m, axes) / count
-            var = tf.reduce_sum(tf.square(x32 - mean) * m, axes) / count
+            mean, var = tf.nn.moments(x32, axes=list(range(len(x.shape) - 1)))
             self.moving_mean.assign(self.momentum * tf.cast(self.moving_mean, tf.float32) + (1 - self.momentum) * mean)
             self.moving_var.assign(self.momentum * tf.cast(self.moving_var, tf.float32) + (1 - self.momentum) * var)
         else:
@@ -52,7 +48,7 @@ class VFE(layers.Layer):
         super().__init__(**kwargs)
         self.concat = concat
         self.linear = layers.Dense(units, use_bias=False)
-        self.bn = MaskedBatchNorm()
+        self.bn = PointBatchNorm()
 
     def call(self, points, voxel_of, n_voxels, training=False):
         h = tf.nn.relu(self.bn(self.linear(points), training=training))

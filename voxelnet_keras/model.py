@@ -6,7 +6,7 @@ import keras
 from keras import layers
 
 from .config import grid_shape
-from .layers import VFE, ConvBNReLU, MaskedBatchNorm, PatchDeconvBNReLU, SparseConv3DBNReLU
+from .layers import VFE, ConvBNReLU, PatchDeconvBNReLU, PointBatchNorm, SparseConv3DBNReLU
 
 
 class FeatureNet(layers.Layer):
@@ -16,7 +16,7 @@ class FeatureNet(layers.Layer):
         super().__init__(**kwargs)
         self.vfes = [VFE(c // 2) for c in channels]
         self.fc = layers.Dense(channels[-1], use_bias=False)
-        self.bn = MaskedBatchNorm()
+        self.bn = PointBatchNorm()
 
     def call(self, features, point_mask, training=False):
         """features (B, K, T, 7) with point_mask (B, K, T) -> (B, K, C); empty voxels give 0."""
