@@ -8,11 +8,6 @@ from .errors import KittiFormatError
 REQUIRED = {"P2": 12, "R0_rect": 9, "Tr_velo_to_cam": 12}
 
 
-def _homogeneous(points):
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    return np.hstack([points, np.ones((len(points), 1))])
-
-
 class Calibration:
     """P2 (3x4), R0 (3x3), V2C (3x4); every transform takes and returns (N, 3) or (N, 2) arrays."""
 
@@ -57,15 +52,21 @@ class Calibration:
         except np.linalg.LinAlgError:
             raise KittiFormatError(path, "R0_rect @ Tr_velo_to_cam is not an invertible transform") from None
 
+    @staticmethod
+    def _affine(matrix, points):
+        """matrix (3, 4) applied to (N, 3) points: points @ M[:, :3].T + M[:, 3]."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        return points @ matrix[:, :3].T + matrix[:, 3]
+
     def velo_to_rect(self, points):
-        return (_homogeneous(points) @ self.velo_to_rect_4x4.T)[:, :3]
+        return self._affine(self.velo_to_rect_4x4[:3], points)
 
     def rect_to_velo(self, points):
-        return (_homogeneous(points) @ self.rect_to_velo_4x4.T)[:, :3]
+        return self._affine(self.rect_to_velo_4x4[:3], points)
 
     def rect_to_image(self, points):
         """(N, 2) pixel coordinates; points must be in front of the camera (z > 0)."""
-        uvw = _homogeneous(points) @ self.P2.T
+        uvw = self._affine(self.P2, points)
         return uvw[:, :2] / uvw[:, 2:3]
 
     def velo_to_image(self, points):
@@ -73,4 +74,4 @@ class Calibration:
 
     def rect_depth(self, points):
         """Depth along the image_2 optical axis (the third row of P2), for in-front tests."""
-        return (_homogeneous(points) @ self.P2.T)[:, 2]
+        return self._affine(self.P2[2:3], points)[:, 0]

@@ -88,7 +88,8 @@ def test_residuals_round_trip_and_equations():
 
 
 def test_target_assignment_on_hand_made_boxes():
-    anchors = make_anchors(PAPER).reshape(-1, 7)
+    grid = make_anchors(PAPER)
+    anchors = grid.reshape(-1, 7)
     on_anchor = anchors[1000].copy()                       # a car exactly on an anchor
     shifted = anchors[20000].copy()
     shifted[0] += 1.0                                      # 1 m along: IoU (2.5*1.5)/(2*5.25-3.75) = 0.56
@@ -96,7 +97,7 @@ def test_target_assignment_on_hand_made_boxes():
     ped = anchors[60000].copy()
     ped[3:6] = [0.8, 0.6, 1.7]                             # far below 0.5 with every anchor
     boxes = np.stack([on_anchor, shifted, misc, ped])
-    labels, residuals = assign_targets(anchors, boxes, np.array([False, False, True, False]), PAPER)
+    labels, residuals = assign_targets(grid, boxes, np.array([False, False, True, False]), PAPER)
     assert labels[1000] == POSITIVE and np.allclose(residuals[1000], 0)
     assert labels[20000] == POSITIVE
     assert labels[40000] == IGNORE                         # Misc: neither positive nor negative
@@ -111,7 +112,7 @@ def test_target_assignment_on_hand_made_boxes():
     assert labels[1008] == IGNORE
     # The 90-degree twin on box 0's own cell: IoU 2.25 / 8.25 = 0.27, negative.
     assert labels[1001] == NEGATIVE
-    no_boxes, _ = assign_targets(anchors, np.zeros((0, 7)), np.zeros(0, bool), PAPER)
+    no_boxes, _ = assign_targets(grid, np.zeros((0, 7)), np.zeros(0, bool), PAPER)
     assert np.all(no_boxes == NEGATIVE)                    # a frame without labels: all negative
 
 
@@ -150,3 +151,21 @@ def test_empty_cloud_gives_no_voxels():
     assert v["features"].shape == (0, 45, 7)
     v = voxelize(np.array([[-5, 0, 0, 1]], np.float32), PAPER)       # behind: out of range
     assert len(v["coords"]) == 0
+
+
+def test_grid_local_targets_equal_the_all_pairs_reference(sample):
+    """Looking only at anchors within reach gives the same labels as the IoU of all pairs."""
+    grid = make_anchors(PAPER)
+    flat = grid.reshape(-1, 7)
+    for frame in sample.ids("sample"):
+        boxes, ignored = ground_truth(sample.labels(frame), sample.calib(frame), PAPER)
+        labels, residuals = assign_targets(grid, boxes, ignored, PAPER)
+        iou = kitti.bev_iou(flat[:, [0, 1, 3, 4, 6]], boxes[:, [0, 1, 3, 4, 6]])
+        reference = np.full(len(flat), NEGATIVE)
+        reference[iou.max(1) >= 0.35] = IGNORE
+        pos = np.where(ignored[None], -1, iou)
+        positive = pos.max(1) > 0.5
+        for g in np.nonzero(~ignored & (iou.max(0) > 0))[0]:
+            positive[iou[:, g].argmax()] = True
+        reference[positive] = POSITIVE
+        assert np.array_equal(labels, reference), frame

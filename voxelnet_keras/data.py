@@ -33,7 +33,6 @@ class FrameSource:
         self.data = kitti.Dataset(root)
         self.config = config
         self.anchors = make_anchors(config)
-        self.flat_anchors = self.anchors.reshape(-1, 7)
         self.augment = augment
         self.seed = seed
 
@@ -51,7 +50,7 @@ class FrameSource:
         if self.augment:
             points, boxes = augment(points, boxes, rng, self.config)
         voxels = voxelize(points, self.config, rng)
-        labels, residuals = assign_targets(self.flat_anchors, boxes, ignored, self.config)
+        labels, residuals = assign_targets(self.anchors, boxes, ignored, self.config)
         return {**voxels, "labels": labels, "residuals": residuals}
 
 

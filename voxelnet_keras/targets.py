@@ -2,7 +2,7 @@
 import numpy as np
 
 from kitti.geometry import lidar_bev_rects, limit_angle
-from kitti.iou import bev_iou
+from kitti.iou import bev_iou_pairs
 
 POSITIVE, NEGATIVE, IGNORE = 1, 0, -1
 
@@ -33,27 +33,59 @@ def decode(residuals, anchors):
                      limit_angle(residuals[..., 6] + anchors[..., 6])], -1)
 
 
+def anchor_box_pairs(anchors, boxes):
+    """(anchor index, box index, BEV IoU) of every pair that can overlap. Anchors lie on a regular
+    (H, W, A) grid, so each box looks only at the cells within reach instead of all of them."""
+    H, W, A, _ = anchors.shape
+    flat = anchors.reshape(-1, 7)
+    x0, y0 = anchors[0, 0, 0, 0], anchors[0, 0, 0, 1]
+    dx = anchors[0, 1, 0, 0] - x0 if W > 1 else 1.0
+    dy = anchors[1, 0, 0, 1] - y0 if H > 1 else 1.0
+    anchor_reach = np.hypot(flat[0, 3], flat[0, 4]) / 2
+    pairs_a, pairs_b = [], []
+    for b, box in enumerate(boxes):
+        reach = anchor_reach + np.hypot(box[3], box[4]) / 2
+        rows = np.arange(max(int(np.floor((box[1] - reach - y0) / dy)), 0), min(int(np.ceil((box[1] + reach - y0) / dy)) + 1, H))
+        cols = np.arange(max(int(np.floor((box[0] - reach - x0) / dx)), 0), min(int(np.ceil((box[0] + reach - x0) / dx)) + 1, W))
+        cells = ((rows[:, None, None] * W + cols[None, :, None]) * A + np.arange(A)[None, None]).ravel()
+        pairs_a.append(cells)
+        pairs_b.append(np.full(len(cells), b))
+    a = np.concatenate(pairs_a) if pairs_a else np.zeros(0, int)
+    b = np.concatenate(pairs_b) if pairs_b else np.zeros(0, int)
+    iou = bev_iou_pairs(lidar_bev_rects(flat[a]), lidar_bev_rects(boxes[b])) if len(a) else np.zeros(0)
+    return a, b, iou
+
+
 def assign_targets(anchors, boxes, ignored, config):
-    """labels (N,) in {1, 0, -1} and residual targets (N, 7) for flat anchors (N, 7).
+    """labels (N,) in {1, 0, -1} and residual targets (N, 7) for anchors (H, W, A, 7).
 
     boxes (G, 7) are LiDAR ground truth; `ignored` (G,) marks classes that are neither
     positive nor negative (Misc, Tram, Person_sitting). An anchor is positive above
     `positive_iou` BEV IoU with a positive box, and so is each positive box's best anchor;
     negative when below `negative_iou` with every box; otherwise ignored."""
-    n = len(anchors)
+    flat = anchors.reshape(-1, 7)
+    n = len(flat)
     labels = np.full(n, NEGATIVE, np.int8)
     residuals = np.zeros((n, 7), np.float32)
     if len(boxes) == 0:
         return labels, residuals
-    iou = bev_iou(lidar_bev_rects(anchors), lidar_bev_rects(boxes))             # (N, G)
-    labels[iou.max(1) >= config["targets"]["negative_iou"]] = IGNORE
-    pos_iou = np.where(ignored[None], -1.0, iou)
-    best_box = pos_iou.argmax(1)
-    positive = pos_iou.max(1) > config["targets"]["positive_iou"]
-    candidates = np.nonzero(~ignored & (iou.max(0) > 0))[0]
-    best_anchor = iou[:, candidates].argmax(0)
-    positive[best_anchor] = True
-    best_box[best_anchor] = candidates
+    a, b, iou = anchor_box_pairs(anchors, boxes)
+    best_any = np.zeros(n)
+    np.maximum.at(best_any, a, iou)
+    labels[best_any >= config["targets"]["negative_iou"]] = IGNORE
+    pos_iou = np.where(ignored[b], -1.0, iou)
+    order = np.lexsort((-pos_iou, a))                   # per anchor, its best positive box first
+    first = order[np.r_[True, a[order][1:] != a[order][:-1]]] if len(order) else order
+    best_box = np.full(n, -1)
+    best_pos = np.full(n, -1.0)
+    best_box[a[first]], best_pos[a[first]] = b[first], pos_iou[first]
+    positive = best_pos > config["targets"]["positive_iou"]
+    for g in np.nonzero(~ignored)[0]:                   # each positive box's best anchor (VoxelNet)
+        mine = np.nonzero((b == g) & (iou > 0))[0]
+        if len(mine):
+            k = mine[np.argmax(iou[mine])]
+            positive[a[k]] = True
+            best_box[a[k]] = g
     labels[positive] = POSITIVE
-    residuals[positive] = encode(boxes[best_box[positive]], anchors[positive])
+    residuals[positive] = encode(boxes[best_box[positive]], flat[positive])
     return labels, residuals
