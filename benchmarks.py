@@ -34,7 +34,7 @@ def update_benchmarks_md(json_path):
 def render(paths):
     lines = ["# Benchmarks", "",
              "Written by the benchmark commands (`python -m voxelnet_keras.bench`, `python -m resnet_fastai.bench`,",
-             "`python fusion.py ... --timing-json`); each run replaces its own rows. Medians after a warm-up.", ""]
+             "`python fusion.py ... --timing-json OUT --benchmarks-md`); each run replaces its own rows. Medians after a warm-up.", ""]
     for path in paths:
         r = json.loads(path.read_text())
         lines += [f"## {path.stem}", "", f"Machine: {r.get('machine', '?')}", ""]

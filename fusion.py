@@ -56,6 +56,7 @@ def parse_args(argv=None):
     p.add_argument("--demo", action="store_true", help="synthetic KITTI and small models, made on first use")
     p.add_argument("--repeat", type=int, default=1, help="run the frame N times (timing)")
     p.add_argument("--timing-json", help="write median ms per stage (after warm-up) here")
+    p.add_argument("--benchmarks-md", action="store_true", help="with --timing-json: add the figures to BENCHMARKS.md")
     args = p.parse_args(argv)
     if not args.frame and not args.split:
         p.error("give --frame ID or --split NAME")
@@ -341,8 +342,9 @@ def main(argv=None):
             ms["total"] = float(sum(ms.values()))
             write_text_atomic(args.timing_json, json.dumps({"command": "fusion", "precision": args.precision,
                                                             "ms": ms, "runs": len(warm)}, indent=2))
-            from benchmarks import update_benchmarks_md
-            update_benchmarks_md(args.timing_json)
+            if args.benchmarks_md:
+                from benchmarks import update_benchmarks_md
+                update_benchmarks_md(args.timing_json)
         print(f"outputs in {out}/")
         return 0
     except (UserError, ValueError, FileNotFoundError) as err:   # KittiFormatError is a ValueError

@@ -73,6 +73,7 @@ def test_split_outputs_parse_and_are_scored(fused):
 
 
 def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sample_root, tmp_path):
+    report = (REPO / "BENCHMARKS.md").read_bytes() if (REPO / "BENCHMARKS.md").is_file() else None
     proc = fusion_cli("--frame", "000001", "--data-root", sample_root, "--voxelnet-weights",
                       small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier / "classifier.pth",
                       "--out", tmp_path, "--score-threshold", "0.05", "--repeat", "2", "--timing-json",
@@ -83,6 +84,9 @@ def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sampl
         assert (tmp_path / name).is_file()
     timing = json.loads((tmp_path / "timing.json").read_text())
     assert set(timing["ms"]) >= {"load", "voxelize", "network", "classify", "total"}
+    # Timing a run does not rewrite the project's benchmark report unless asked (--benchmarks-md).
+    assert report == ((REPO / "BENCHMARKS.md").read_bytes() if (REPO / "BENCHMARKS.md").is_file() else None)
+    assert not (REPO / "benchmarks" / "fusion_fp32.json").exists()
 
 
 @pytest.fixture(scope="module")
