@@ -2,7 +2,6 @@
 import json
 import os
 import platform
-import shutil
 from pathlib import Path
 
 from kitti.io import write_text_atomic

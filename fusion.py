@@ -315,8 +315,8 @@ def main(argv=None):
         except FileNotFoundError as err:
             raise UserError(f"{err}; get KITTI's object data into it, or run `python fusion.py --demo --frame 000123`")
         ids = data.ids(args.split) if args.split else [args.frame]
-        for frame in ids[:1]:
-            data.path("velodyne", frame, ".bin")
+        if ids:
+            data.path("velodyne", ids[0], ".bin")     # a missing frame is reported before the models load
         fusion = Fusion(args.voxelnet_weights, args.classifier_weights, args.voxelnet_config, args.precision)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

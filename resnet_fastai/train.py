@@ -182,7 +182,6 @@ def evaluate(learn):
 
 def save_classifier(learn, args, out):
     import torch
-    from .recipe import ARCHS
     tmp = out / f".classifier.pth.{os.getpid()}.tmp"
     torch.save({k: v.float() if v.is_floating_point() else v for k, v in learn.model.state_dict().items()}, tmp)
     os.replace(tmp, out / "classifier.pth")

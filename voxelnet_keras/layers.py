@@ -8,7 +8,6 @@ oneDNN's bf16 Conv3D weight-gradient kernels (they crash at the paper grid on AM
 import itertools
 
 from .backend import tf
-import keras
 from keras import layers
 
 
