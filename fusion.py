@@ -241,10 +241,11 @@ def fuse_frame(fusion, data, frame_id, out, args, quiet=False):
 
 
 def evaluate_split(data, ids, out):
-    from kitti.eval import evaluate_frames
+    from kitti.eval import class_recall, evaluate_frames
     gts = [data.labels(i) for i in ids]
     dets = [kitti.read_labels(out / f"{i}.txt", need_score=True) for i in ids]
-    return {"official": evaluate_frames(gts, dets, "official"), "paper": evaluate_frames(gts, dets, "paper")}
+    return {"official": evaluate_frames(gts, dets, "official"), "paper": evaluate_frames(gts, dets, "paper"),
+            "class_recall_moderate": class_recall(gts, dets)}
 
 
 def ground_truth_accuracy(fusion, data, ids, gamma):
@@ -336,6 +337,10 @@ def main(argv=None):
             from kitti.eval import format_table
             print(format_table(scores["official"]))
             print(format_table(scores["paper"]))
+            named = scores["class_recall_moderate"]
+            if named["objects"]:
+                print(f"moderate objects: {named['objects']}, found {100 * named['found']:.1f}%, "
+                      f"found and named {100 * named['named']:.1f}%")
         if args.timing_json:
             warm = runs[1:] if len(runs) > 1 else runs
             ms = {s: 1000 * float(np.median([t.get(s, 0) for t in warm])) for s in STAGES}

@@ -296,6 +296,36 @@ def evaluate_frames(gt_objects, det_objects, protocol="official", curves=None):
     return result
 
 
+def class_recall(gt_objects, det_objects, difficulty=1):
+    """What a fused detector names. Of the ground truth of the paper's five classes at this
+    difficulty (default moderate), the share some detection finds (BEV IoU at least the paper's
+    threshold for the object's class; each object takes the highest-scored detection still free,
+    as the devkit matches) and the share whose detection also carries the object's class.
+    Returns {"objects", "found", "named", "per_class": {cls: {...}}}; shares are None without objects."""
+    from .iou import bev_iou
+    counts = {c: np.zeros(3, dtype=np.int64) for c in PAPER}     # objects, found, named
+    for gts, dets in zip(gt_objects, det_objects):
+        order = sorted(range(len(dets)), key=lambda k: -dets[k].score)
+        dets = [dets[k] for k in order]
+        overlap = bev_iou(camera_bev_rects(np.array([d.box3d for d in dets]).reshape(-1, 7)),
+                          camera_bev_rects(np.array([g.box3d for g in gts]).reshape(-1, 7)))
+        free = np.ones(len(dets), bool)
+        for j, g in enumerate(gts):
+            if (g.type not in PAPER or g.occlusion > MAX_OCCLUSION[difficulty]
+                    or g.truncation > MAX_TRUNCATION[difficulty]
+                    or np.trunc(g.box2d[3] - g.box2d[1]) < MIN_HEIGHT[difficulty]):
+                continue
+            hits = np.flatnonzero(free & (overlap[:, j] >= PAPER[g.type]))
+            counts[g.type] += (1, len(hits) > 0, len(hits) > 0 and dets[hits[0]].type == g.type)
+            if len(hits):
+                free[hits[0]] = False
+
+    def shares(n, found, named):
+        return {"objects": int(n), "found": found / n if n else None, "named": named / n if n else None}
+    total = sum(counts.values())
+    return {**shares(*total), "per_class": {c: shares(*v) for c, v in counts.items()}}
+
+
 def load_folders(gt_dir, det_dir, split=None):
     gt_dir, det_dir = Path(gt_dir), Path(det_dir)
     if not gt_dir.is_dir():

@@ -241,3 +241,22 @@ def test_malformed_result_file(tmp_path, sample_root, capsys):
 def test_other_classes_are_ignored_not_errors():
     tram = Object3D("Tram", 0, 0, 0, (100, 100, 200, 180), 3, 2.5, 15, 0, 1.6, 20, 0, 0.9)
     assert ap([[car()]], [[tram, car(score=0.5)]]) == [100, 100, 100]
+
+
+def test_class_recall_counts_found_and_named_objects():
+    ped = Object3D("Pedestrian", 0, 0, 0, (300, 100, 330, 180), 1.7, 0.6, 0.8, 5.0, 1.6, 15, 0)
+    far_car = car(x=-5.0)
+    hard = car(x=10.0, occ=2)                       # not moderate: never counted
+    dets = [car(score=0.9, type_="Car"),            # finds the first car, right class
+            car(x=-5.0, score=0.8, type_="Van"),    # finds the second, wrong class
+            car(x=-5.0, score=0.95, type_="Car"),   # ... but this higher-scored one takes it first
+            Object3D("Pedestrian", 0, 0, 0, (300, 100, 330, 180), 1.7, 0.6, 0.8, 5.6, 1.6, 15, 0, 0.7)]  # 0.6 m off
+    result = ke.class_recall([[car(), far_car, hard, ped]], [dets])
+    assert result["objects"] == 3
+    assert result["found"] == pytest.approx(2 / 3) and result["named"] == pytest.approx(2 / 3)
+    assert result["per_class"]["Pedestrian"] == {"objects": 1, "found": 0.0, "named": 0.0}
+    assert result["per_class"]["Truck"]["objects"] == 0 and result["per_class"]["Truck"]["named"] is None
+    wrong = [car(score=0.9, type_="Truck")]
+    assert ke.class_recall([[car()]], [wrong])["found"] == 1.0
+    assert ke.class_recall([[car()]], [wrong])["named"] == 0.0
+    assert ke.class_recall([[car()]], [[]])["found"] == 0.0

@@ -70,6 +70,12 @@ def test_split_outputs_parse_and_are_scored(fused):
                 assert d["probability"] == pytest.approx(max(d["class_probabilities"].values()))
     scores = json.loads((fused / "eval.json").read_text())
     assert scores["official"]["protocol"] == "official" and scores["paper"]["protocol"] == "paper"
+    # Moderate objects of the five classes in the six frames, counted by hand from label_2: the
+    # pedestrians of 000000 and 000005, the truck of 000001 and the cars of 000002, 000003 and
+    # 000004 (33-165 px high, not occluded); the cyclist (occlusion 3) and two cars under 25 px are not.
+    named = scores["class_recall_moderate"]
+    assert named["objects"] == 6 and named["per_class"]["Car"]["objects"] == 3
+    assert 0 <= named["named"] <= named["found"] <= 1
 
 
 def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sample_root, tmp_path):

@@ -63,6 +63,17 @@ def test_short_run_loss_falls_and_writes_outputs(small_run):
         assert (small_run / name).exists(), name
 
 
+def test_learning_rate_schedule_is_the_papers_stretched_to_the_run():
+    from voxelnet_keras.config import load_config
+    from voxelnet_keras.train import learning_rate
+    train = load_config("paper")["train"]
+    rates = [learning_rate(train, e, 35) for e in range(1, 36)]
+    assert rates == [0.01] * 30 + [0.001] * 5                   # paper 2.2
+    rates = [learning_rate(train, e, 50) for e in range(1, 51)]
+    assert rates == [0.01] * 43 + [0.001] * 7                   # 30/35 of 50 epochs = 42.9
+    assert learning_rate(train, 137, 160) == 0.01 and learning_rate(train, 138, 160) == 0.001
+
+
 def test_predict_writes_kitti_results(small_run, sample_root, tmp_path):
     out = tmp_path / "pred"
     proc = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
@@ -92,7 +103,8 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(sample_root, tmp_path):
     # From epoch 2 the learning rate is absurd: the weights blow up and the loss turns non-finite.
     config = tmp_path / "explode.json"
     config.write_text(json.dumps({"base": "small", "name": "explode",
-                                  "train": {"lr_drop_epoch": 1, "learning_rate_after_drop": 1e12}}))
+                                  "train": {"epochs": 3, "lr_drop_epoch": 1,
+                                            "learning_rate_after_drop": 1e12}}))
     proc = run("voxelnet_keras.train", "--config", str(config), "--data-root", str(sample_root), "--split", "sample",
                "--out", str(tmp_path / "run"), "--epochs", "3", "--batch-size", "2", "--no-augment")
     assert proc.returncode != 0 and "loss became" in proc.stderr and "epoch 2" in proc.stderr

@@ -18,7 +18,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
 from kitti.io import write_text_atomic
 
-HISTORY_FIELDS = ["epoch", "loss", "cls_loss", "reg_loss", "val_loss", "val_cls_loss", "val_reg_loss", "lr", "seconds"]
+HISTORY_FIELDS = ["epoch", "loss", "cls_loss", "reg_loss", "val_loss", "val_cls_loss", "val_reg_loss", "lr", "grad_norm", "seconds"]
 
 
 def parse_args(argv=None):
@@ -39,9 +39,11 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
-def learning_rate(train_cfg, epoch):
-    """0.01 for epochs 1-30, 0.001 after (paper 2.2); `epoch` counts from 1."""
-    return train_cfg["learning_rate"] if epoch <= train_cfg["lr_drop_epoch"] else train_cfg["learning_rate_after_drop"]
+def learning_rate(train_cfg, epoch, epochs):
+    """The paper's step schedule (2.2: 0.01 for epochs 1-30 of 35, then 0.001), stretched to a run of
+    `epochs`: the drop comes after the same share of the run. `epoch` counts from 1."""
+    drop = round(train_cfg["lr_drop_epoch"] * epochs / train_cfg["epochs"])
+    return train_cfg["learning_rate"] if epoch <= drop else train_cfg["learning_rate_after_drop"]
 
 
 def make_optimizer(keras, train_cfg):
@@ -137,9 +139,15 @@ def main(argv=None):
 
     @tf.function
     def apply():
+        """One optimizer step on the accumulated gradients; returns their global norm before clipping."""
+        grads = list(accumulators)
+        if args.precision == "fp16":
+            grads = [g / optimizer.dynamic_scale for g in grads]
+        norm = tf.linalg.global_norm(grads)
         optimizer.apply(list(accumulators), model.trainable_variables)
         for acc in accumulators:
             acc.assign(tf.zeros_like(acc))
+        return norm
 
     @tf.function(reduce_retracing=True)
     def evaluate(batch):
@@ -148,11 +156,11 @@ def main(argv=None):
 
     steps = math.ceil(len(ids) / micro)
     for epoch in range(int(done.numpy()) + 1, epochs + 1):
-        lr = learning_rate(train_cfg, epoch)
+        lr = learning_rate(train_cfg, epoch, epochs)
         optimizer.learning_rate.assign(lr)
         print(f"Epoch {epoch}/{epochs} (lr {lr:g}, micro-batch {micro} x {accum} accumulated)")
         bar = keras.utils.Progbar(steps, stateful_metrics=["loss", "cls", "reg"])
-        start, sums, pending = time.perf_counter(), np.zeros(3), 0
+        start, sums, pending, norms = time.perf_counter(), np.zeros(3), 0, []
         for step, batch in enumerate(tf_dataset(source, ids, micro, shuffle=True, epoch=epoch), 1):
             losses = np.array([float(v) for v in accumulate(batch)])
             if not np.all(np.isfinite(losses)):
@@ -161,11 +169,11 @@ def main(argv=None):
             sums += losses
             pending += 1
             if pending == accum or step == steps:
-                apply()
+                norms.append(float(apply()))
                 pending = 0
             bar.update(step, [("loss", sums[0] / step), ("cls", sums[1] / step), ("reg", sums[2] / step)])
         row = {"epoch": epoch, "loss": sums[0] / steps, "cls_loss": sums[1] / steps, "reg_loss": sums[2] / steps,
-               "lr": lr}
+               "lr": lr, "grad_norm": float(np.mean(norms))}
         if val_ids:
             val = np.mean([[float(v) for v in evaluate(b)] for b in tf_dataset(val_source, val_ids, micro)], 0)
             row.update(val_loss=val[0], val_cls_loss=val[1], val_reg_loss=val[2])
@@ -173,7 +181,7 @@ def main(argv=None):
         row["seconds"] = round(time.perf_counter() - start, 1)
         history.append(row)
         with writer.as_default():
-            for key in ("loss", "cls_loss", "reg_loss", "val_loss"):
+            for key in ("loss", "cls_loss", "reg_loss", "val_loss", "grad_norm"):
                 if key in row:
                     tf.summary.scalar(key, row[key], step=epoch)
         save_weights_atomic(model, out / "voxelnet.weights.h5")
