@@ -321,7 +321,7 @@ def class_recall(gt_objects, det_objects, difficulty=1):
                 free[hits[0]] = False
 
     def shares(n, found, named):
-        return {"objects": int(n), "found": found / n if n else None, "named": named / n if n else None}
+        return {"objects": int(n), "found": float(found / n) if n else None, "named": float(named / n) if n else None}
     total = sum(counts.values())
     return {**shares(*total), "per_class": {c: shares(*v) for c, v in counts.items()}}
 

@@ -1,9 +1,15 @@
-"""Writes the Colab notebooks of this folder from the cells below (run it after editing them)."""
-import nbformat
+"""Writes the Colab notebooks of this folder from the cells below, and the README's "Open in
+Colab" badges for them (run it after editing the cells or REPO_URL)."""
+import re
 from pathlib import Path
 
+import nbformat
+
 HERE = Path(__file__).parent
-REPO_URL = "https://github.com/OWNER/lidar-camera-fusion"   # set to your fork before opening in Colab
+README = HERE.parent / "README.md"
+REPO_URL = "https://github.com/OWNER/lidar-camera-fusion"   # set to your fork, rerun, commit, push
+BRANCH = "main"
+BADGES = re.compile(r"<!-- colab-badges -->.*?<!-- /colab-badges -->", re.S)
 
 SETUP = f'''# Colab set-up: clone, install what Colab lacks (never Colab's own TensorFlow and torch), mount Drive.
 import os, subprocess, sys
@@ -94,10 +100,28 @@ display(Markdown(open(os.path.join(WORK, "tables", "tables.md")).read()))''',
 }
 
 
+def readme_badges():
+    """One table row per notebook: its title and a badge opening it from REPO_URL in Colab."""
+    repo = REPO_URL.removeprefix("https://github.com/")
+    rows = ["<!-- colab-badges -->", "| step | notebook |", "| --- | --- |"]
+    for name, cells in NOTEBOOKS.items():
+        title = cells[0].splitlines()[0].lstrip("# ")
+        url = f"https://colab.research.google.com/github/{repo}/blob/{BRANCH}/notebooks/{name}"
+        rows.append(f"| {title} | [![Open In Colab](https://colab.research.google.com/assets/colab-badge.svg)]({url}) "
+                    f"`{name}` |")
+    return "\n".join(rows + ["<!-- /colab-badges -->"])
+
+
 def build():
+    text = README.read_text()
+    if not BADGES.search(text):
+        raise SystemExit(f"{README} has no <!-- colab-badges --> block to fill")
+    README.write_text(BADGES.sub(lambda _: readme_badges(), text))
     for name, cells in NOTEBOOKS.items():
         nb = nbformat.v4.new_notebook()
         nb.cells = [nbformat.v4.new_markdown_cell(cells[0])] + [nbformat.v4.new_code_cell(c) for c in cells[1:]]
+        for i, cell in enumerate(nb.cells):
+            cell.id = f"cell-{i}"                           # stable ids: a rebuild changes only what changed
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
         nb.metadata["colab"] = {"provenance": []}
         nbformat.write(nb, HERE / name)

@@ -57,9 +57,10 @@ def build_learner(args, dls):
     from .recipe import ARCHS
     arch = ARCHS[args.arch]
     metrics = [accuracy, Precision(average="macro"), Recall(average="macro"), F1Score(average="macro")]
+    learner_args = dict(metrics=metrics, path=args.out)  # lr_find's temporary weights go in the run, not the cwd
     pretrained = not args.no_pretrained
     if args.pretrained_weights:
-        learn = vision_learner(dls, arch, pretrained=False, metrics=metrics)
+        learn = vision_learner(dls, arch, pretrained=False, **learner_args)
         body_source = arch()
         body_source.load_state_dict(torch.load(args.pretrained_weights, map_location="cpu", weights_only=True))
         body = torch.nn.Sequential(*list(body_source.children())[:-2])
@@ -67,7 +68,7 @@ def build_learner(args, dls):
         learn.freeze()
         return learn
     try:
-        learn = vision_learner(dls, arch, pretrained=pretrained, metrics=metrics)
+        learn = vision_learner(dls, arch, pretrained=pretrained, **learner_args)
     except Exception as err:  # urllib / torch.hub errors when offline
         if not pretrained:
             raise
@@ -85,10 +86,18 @@ def set_precision(learn, precision):
 
 
 def run_lr_find(learn, out, stage, iterations):
+    """lr_find's curve (saved) and its valley suggestion; None, with a note, when the loss diverged
+    before fastai had enough points to suggest one (a tiny set, few iterations)."""
     from .plots import save_current_figure
-    suggestion = learn.lr_find(num_it=iterations, show_plot=True)
+    try:
+        valley = float(learn.lr_find(num_it=iterations, show_plot=True).valley)
+    except IndexError:
+        valley = None
+        learn.recorder.plot_lr_find()
+        print(f"note: lr_find ({stage}) stopped after {len(learn.recorder.losses)} iterations, too few to "
+              "suggest a rate; the curve is saved, the stage uses its given rate")
     save_current_figure(out / f"lr_find_{stage}.png", f"lr_find, {stage} (paper Fig. 3.{2 if stage == 'stage1' else 5})")
-    return {"valley": float(suggestion.valley)}
+    return {"valley": valley}
 
 
 def plain(value):
@@ -244,6 +253,9 @@ def main(argv=None):
             print(f"resuming {stage} of {out} after epoch {state['epochs_done']}")
         else:
             suggestion = run_lr_find(learn, out, stage, args.lr_find_iters)
+            if lr == "auto" and suggestion["valley"] is None:
+                sys.exit(f"error: --{stage}-lr auto needs lr_find's suggestion, which it could not make; "
+                         "give the rate (the paper's: --stage1-lr 3e-3, --stage2-lr 1e-6:1e-5)")
             if lr == "auto":
                 lr = suggestion["valley"] if number == 0 else slice(suggestion["valley"] / 10, suggestion["valley"])
             state = {"stage": number, "epochs_done": 0, "history": [], "schedule": [], "lr_find": suggestion,

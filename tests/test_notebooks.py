@@ -1,9 +1,7 @@
 """Every notebook runs top to bottom in smoke mode (synthetic data, tiny epochs), in order."""
-import os
 from pathlib import Path
 
 import nbformat
-import pytest
 from nbclient import NotebookClient
 
 REPO = Path(__file__).resolve().parents[1]
@@ -19,6 +17,10 @@ def test_notebooks_are_built_from_their_source():
     for path in NOTEBOOKS:
         cells = [c.source for c in nbformat.read(path, as_version=4).cells]
         assert cells == module.NOTEBOOKS[path.name], f"{path.name} is stale: run notebooks/build_notebooks.py"
+    readme = (REPO / "README.md").read_text()
+    assert module.readme_badges() in readme, "README's Colab badges are stale: run notebooks/build_notebooks.py"
+    for path in NOTEBOOKS:      # each badge opens its notebook from the repository the set-up cell clones
+        assert f"{module.REPO_URL.removeprefix('https://github.com/')}/blob/main/notebooks/{path.name})" in readme
 
 
 def test_every_notebook_runs_in_smoke_mode(tmp_path, monkeypatch):
