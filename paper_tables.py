@@ -81,7 +81,15 @@ def fused_ap(voxelnet_run, classifier_run, data, ids, out):
     return {"official_r40_moderate": {c: scores["official"]["r40"][c]["3d"][1] for c in ("Car", "Pedestrian", "Cyclist")},
             "official_r40_moderate_bbox": {c: scores["official"]["r40"][c]["bbox"][1]
                                            for c in ("Car", "Pedestrian", "Cyclist")},
-            "paper_r40_bev": scores["paper"]["r40"]["All"]["bev"]}
+            "paper_r40_bev": scores["paper"]["r40"]["All"]["bev"],
+            "class_recall_moderate": scores["class_recall_moderate"]}
+
+
+def named_line(named):
+    if not named["objects"]:
+        return "No moderate ground truth of the five classes in this split."
+    return (f"Of the {named['objects']} moderate objects of the five classes, {100 * named['found']:.1f}% are found "
+            f"(paper protocol BEV IoU) and {100 * named['named']:.1f}% found and named with their class.")
 
 
 def render(tables, about):
@@ -104,7 +112,7 @@ def render(tables, about):
               "## The fused system (not in the paper)", "",
               f"Official protocol, moderate, R40, 3D AP: {tables['fused']['official_r40_moderate']}; "
               f"2D AP: {tables['fused']['official_r40_moderate_bbox']}; paper protocol BEV (R40): "
-              f"{tables['fused']['paper_r40_bev']}", ""]
+              f"{tables['fused']['paper_r40_bev']}", "", named_line(tables["fused"]["class_recall_moderate"]), ""]
     return "\n".join(lines)
 
 
