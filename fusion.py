@@ -334,13 +334,10 @@ def main(argv=None):
         if args.eval and args.split:
             scores = evaluate_split(data, ids, out)
             write_text_atomic(out / "eval.json", json.dumps(scores, indent=2))
-            from kitti.eval import format_table
+            from kitti.eval import format_class_recall, format_table
             print(format_table(scores["official"]))
             print(format_table(scores["paper"]))
-            named = scores["class_recall_moderate"]
-            if named["objects"]:
-                print(f"moderate objects: {named['objects']}, found {100 * named['found']:.1f}%, "
-                      f"found and named {100 * named['named']:.1f}%")
+            print(format_class_recall(scores["class_recall_moderate"]))
         if args.timing_json:
             warm = runs[1:] if len(runs) > 1 else runs
             ms = {s: 1000 * float(np.median([t.get(s, 0) for t in warm])) for s in STAGES}

@@ -21,6 +21,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 import numpy as np
 
 import kitti
+from kitti.eval import format_class_recall
 from kitti.io import write_text_atomic
 
 PAPER = {
@@ -85,13 +86,6 @@ def fused_ap(voxelnet_run, classifier_run, data, ids, out):
             "class_recall_moderate": scores["class_recall_moderate"]}
 
 
-def named_line(named):
-    if not named["objects"]:
-        return "No moderate ground truth of the five classes in this split."
-    return (f"Of the {named['objects']} moderate objects of the five classes, {100 * named['found']:.1f}% are found "
-            f"(paper protocol BEV IoU) and {100 * named['named']:.1f}% found and named with their class.")
-
-
 def render(tables, about):
     def row(name, values, keys, fmt):
         return f"| {name} | " + " | ".join("-" if values.get(k) is None else fmt.format(values[k]) for k in keys) + " |"
@@ -112,7 +106,7 @@ def render(tables, about):
               "## The fused system (not in the paper)", "",
               f"Official protocol, moderate, R40, 3D AP: {tables['fused']['official_r40_moderate']}; "
               f"2D AP: {tables['fused']['official_r40_moderate_bbox']}; paper protocol BEV (R40): "
-              f"{tables['fused']['paper_r40_bev']}", "", named_line(tables["fused"]["class_recall_moderate"]), ""]
+              f"{tables['fused']['paper_r40_bev']}", "", format_class_recall(tables["fused"]["class_recall_moderate"]), ""]
     return "\n".join(lines)
 
 

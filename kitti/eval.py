@@ -115,6 +115,12 @@ def flatten(gt_objects, det_objects):
     return labels
 
 
+def too_hard_for(occlusion, truncation, height, difficulty):
+    """Ground truth beyond a difficulty: too occluded, too truncated or lower than its minimum height."""
+    return ((np.asarray(occlusion) > MAX_OCCLUSION[difficulty]) | (np.asarray(truncation) > MAX_TRUNCATION[difficulty])
+            | (np.trunc(height) < MIN_HEIGHT[difficulty]))
+
+
 def ignore_flags(labels, cls, difficulty, protocol):
     """ignored_gt (G,) and ignored_det (D,) in {0 counted, 1 ignored, -1 not this class} (devkit)."""
     if protocol == "official":
@@ -127,8 +133,7 @@ def ignore_flags(labels, cls, difficulty, protocol):
         valid = np.where(np.isin(labels.gt_type, list(targets)), 1,
                          np.where(np.isin(labels.gt_type, list(others)), 0, -1))
         det_valid = np.ones(len(labels.det_type), bool)
-    too_hard = ((labels.gt_occ > MAX_OCCLUSION[difficulty]) | (labels.gt_trunc > MAX_TRUNCATION[difficulty])
-                | (np.trunc(labels.gt_height) < MIN_HEIGHT[difficulty]))
+    too_hard = too_hard_for(labels.gt_occ, labels.gt_trunc, labels.gt_height, difficulty)
     ignored_gt = np.where((valid == 1) & ~too_hard, 0, np.where((valid == 0) | ((valid == 1) & too_hard), 1, -1))
     ignored_det = np.where(np.trunc(np.abs(labels.det_height)) < MIN_HEIGHT[difficulty], 1, np.where(det_valid, 0, -1))
     return ignored_gt, ignored_det
@@ -311,9 +316,7 @@ def class_recall(gt_objects, det_objects, difficulty=1):
                           camera_bev_rects(np.array([g.box3d for g in gts]).reshape(-1, 7)))
         free = np.ones(len(dets), bool)
         for j, g in enumerate(gts):
-            if (g.type not in PAPER or g.occlusion > MAX_OCCLUSION[difficulty]
-                    or g.truncation > MAX_TRUNCATION[difficulty]
-                    or np.trunc(g.box2d[3] - g.box2d[1]) < MIN_HEIGHT[difficulty]):
+            if g.type not in PAPER or too_hard_for(g.occlusion, g.truncation, g.box2d[3] - g.box2d[1], difficulty):
                 continue
             hits = np.flatnonzero(free & (overlap[:, j] >= PAPER[g.type]))
             counts[g.type] += (1, len(hits) > 0, len(hits) > 0 and dets[hits[0]].type == g.type)
@@ -324,6 +327,14 @@ def class_recall(gt_objects, det_objects, difficulty=1):
         return {"objects": int(n), "found": float(found / n) if n else None, "named": float(named / n) if n else None}
     total = sum(counts.values())
     return {**shares(*total), "per_class": {c: shares(*v) for c, v in counts.items()}}
+
+
+def format_class_recall(named):
+    """One sentence for class_recall's result (printed by fusion.py, written by paper_tables.py)."""
+    if not named["objects"]:
+        return "No moderate ground truth of the five classes here."
+    return (f"Of the {named['objects']} moderate objects of the five classes, {100 * named['found']:.1f}% are found "
+            f"(paper protocol BEV IoU) and {100 * named['named']:.1f}% found and named with their class.")
 
 
 def load_folders(gt_dir, det_dir, split=None):
