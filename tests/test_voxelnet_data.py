@@ -101,11 +101,12 @@ def test_target_assignment_on_hand_made_boxes():
     assert labels[1000] == POSITIVE and np.allclose(residuals[1000], 0)
     assert labels[20000] == POSITIVE
     assert labels[40000] == IGNORE                         # Misc: neither positive nor negative
-    # The pedestrian's best anchor (many tie: every anchor that holds it whole) is positive.
+    # The pedestrian's best anchors (every anchor that holds it whole ties at 0.48 / 5.25) are positive.
     ped_iou = kitti.bev_iou(anchors[:, [0, 1, 3, 4, 6]], ped[None, [0, 1, 3, 4, 6]])[:, 0]
-    near_ped = ped_iou > 0
     assert ped_iou.max() == pytest.approx(0.48 / 5.25, rel=1e-3)
-    assert (labels[near_ped] == POSITIVE).sum() == 1 and ped_iou[near_ped & (labels == POSITIVE)] == ped_iou.max()
+    tied = ped_iou > ped_iou.max() - 1e-6
+    assert tied.sum() > 1 and np.all(labels[tied] == POSITIVE)
+    assert np.all(labels[(ped_iou > 0) & ~tied] == NEGATIVE)     # the rest of its neighbours stay negative
     far = np.linalg.norm(anchors[:, :2] - boxes[:, None, :2], axis=-1).min(0) > 6
     assert np.all(labels[far] == NEGATIVE)
     # Four cells (1.6 m) along: IoU 1.9*1.5 / (2*5.25 - 2.85) = 0.37, between 0.35 and 0.5: ignored.
@@ -165,7 +166,45 @@ def test_grid_local_targets_equal_the_all_pairs_reference(sample):
         reference[iou.max(1) >= 0.35] = IGNORE
         pos = np.where(ignored[None], -1, iou)
         positive = pos.max(1) > 0.5
-        for g in np.nonzero(~ignored & (iou.max(0) > 0))[0]:
-            positive[iou[:, g].argmax()] = True
+        for g in np.nonzero(iou.max(0) > 0)[0]:
+            best = iou[:, g] >= iou[:, g].max() - 1e-6
+            if ignored[g]:
+                reference[best & (reference == NEGATIVE)] = IGNORE
+            else:
+                positive |= best
         reference[positive] = POSITIVE
         assert np.array_equal(labels, reference), frame
+
+
+def _labels_and_iou(box, ignored=False):
+    grid = make_anchors(PAPER)
+    labels, _ = assign_targets(grid, box[None], np.array([ignored]), PAPER)
+    iou = kitti.bev_iou(grid.reshape(-1, 7)[:, [0, 1, 3, 4, 6]], box[None, [0, 1, 3, 4, 6]])[:, 0]
+    return labels, iou
+
+
+@pytest.mark.parametrize("name, size, yaw, ties, on_cell", [("Pedestrian", (0.8, 0.6, 1.7), 0.3, 10, False),
+                                                            ("Cyclist", (1.76, 0.6, 1.7), 0.1, 2, False),
+                                                            ("Car", (3.9, 1.6, 1.5), np.pi / 4, 2, True)])
+def test_tied_best_anchors_are_all_positive(name, size, yaw, ties, on_cell):
+    """Every anchor at a box's best BEV IoU is positive: a pedestrian lies whole in many 3.5 x 1.5
+    anchors, a cyclist in a few, a car at 45 degrees on an anchor cell ties its 0 and 90 degree anchors."""
+    rng = np.random.default_rng(3)
+    cells = make_anchors(PAPER).reshape(-1, 7)[:, :2]
+    for _ in range(5):
+        centre = cells[rng.integers(len(cells))] if on_cell else [rng.uniform(10, 60), rng.uniform(-30, 30)]
+        box = np.array([*centre, -0.8, *size, yaw])
+        labels, iou = _labels_and_iou(box)
+        tied = iou >= iou.max() - 1e-6
+        assert tied.sum() >= ties, name
+        assert np.all(labels[tied] == POSITIVE), name
+
+
+def test_tied_best_anchors_of_an_ignored_class_are_ignored_not_negative():
+    """A Person_sitting (best IoU about 0.09, under negative_iou) is never a negative example."""
+    box = np.array([20.13, 3.07, -0.8, 0.8, 0.6, 1.2, 0.0])
+    labels, iou = _labels_and_iou(box, ignored=True)
+    tied = iou >= iou.max() - 1e-6
+    assert iou.max() < 0.35 and tied.sum() > 1
+    assert np.all(labels[tied] == IGNORE)
+    assert not np.any(labels == POSITIVE)

@@ -56,13 +56,31 @@ def anchor_box_pairs(anchors, boxes):
     return a, b, iou
 
 
+def _first_per_anchor(a, score):
+    """Indices into the pairs: for each anchor that appears in `a`, its pair of highest `score`."""
+    order = np.lexsort((-score, a))
+    return order[np.r_[True, a[order][1:] != a[order][:-1]]] if len(order) else order
+
+
+def best_anchor_pairs(b, iou, n_boxes, tolerance):
+    """The pairs in which an anchor reaches its box's best IoU (within `tolerance`). A small
+    box lies whole inside many anchors, and all of them tie: a 0.8 x 0.6 m pedestrian has BEV
+    IoU 0.0914 with every 3.5 x 1.5 m anchor that holds it, a car at 45 degrees ties its 0 and
+    90 degree anchors. All of them are the box's best anchor (as OpenPCDet's assigner has it)."""
+    best = np.zeros(n_boxes)
+    np.maximum.at(best, b, iou)
+    return (iou > 0) & (iou >= best[b] - tolerance)
+
+
 def assign_targets(anchors, boxes, ignored, config):
     """labels (N,) in {1, 0, -1} and residual targets (N, 7) for anchors (H, W, A, 7).
 
     boxes (G, 7) are LiDAR ground truth; `ignored` (G,) marks classes that are neither
     positive nor negative (Misc, Tram, Person_sitting). An anchor is positive above
-    `positive_iou` BEV IoU with a positive box, and so is each positive box's best anchor;
-    negative when below `negative_iou` with every box; otherwise ignored."""
+    `positive_iou` BEV IoU with a positive box, and so are each positive box's best anchors
+    (every anchor tied at its best IoU); negative when below `negative_iou` with every box
+    and not a best anchor of an ignored box; otherwise ignored."""
+    t = config["targets"]
     flat = anchors.reshape(-1, 7)
     n = len(flat)
     labels = np.full(n, NEGATIVE, np.int8)
@@ -72,20 +90,19 @@ def assign_targets(anchors, boxes, ignored, config):
     a, b, iou = anchor_box_pairs(anchors, boxes)
     best_any = np.zeros(n)
     np.maximum.at(best_any, a, iou)
-    labels[best_any >= config["targets"]["negative_iou"]] = IGNORE
+    labels[best_any >= t["negative_iou"]] = IGNORE
     pos_iou = np.where(ignored[b], -1.0, iou)
-    order = np.lexsort((-pos_iou, a))                   # per anchor, its best positive box first
-    first = order[np.r_[True, a[order][1:] != a[order][:-1]]] if len(order) else order
+    first = _first_per_anchor(a, pos_iou)              # per anchor, its best positive box
     best_box = np.full(n, -1)
     best_pos = np.full(n, -1.0)
     best_box[a[first]], best_pos[a[first]] = b[first], pos_iou[first]
-    positive = best_pos > config["targets"]["positive_iou"]
-    for g in np.nonzero(~ignored)[0]:                   # each positive box's best anchor (VoxelNet)
-        mine = np.nonzero((b == g) & (iou > 0))[0]
-        if len(mine):
-            k = mine[np.argmax(iou[mine])]
-            positive[a[k]] = True
-            best_box[a[k]] = g
+    positive = best_pos > t["positive_iou"]
+    tied = best_anchor_pairs(b, iou, len(boxes), t["best_anchor_tolerance"])
+    labels[a[tied & ignored[b]]] = IGNORE              # an ignored box's best anchors are never negative
+    forced = tied & ~ignored[b] & ~positive[a]          # best anchors not already positive by IoU
+    first = forced.nonzero()[0][_first_per_anchor(a[forced], iou[forced])]
+    positive[a[first]] = True
+    best_box[a[first]] = b[first]
     labels[positive] = POSITIVE
     residuals[positive] = encode(boxes[best_box[positive]], flat[positive])
     return labels, residuals
