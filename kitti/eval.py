@@ -252,24 +252,48 @@ def thresholds_along_recall(scores, n_gt):
     return np.array(chosen)
 
 
+def _statistics(b):
+    """The devkit's sampled score thresholds with tp, fp and orientation similarity at each."""
+    _, _, _, scores = match(b, np.zeros(1), compute_fp=False)
+    thresholds = thresholds_along_recall(scores, b.n_gt)
+    if len(thresholds) == 0:
+        return thresholds, np.zeros(0), np.zeros(0), np.zeros(0)
+    tp, fp, sim, _ = match(b, thresholds, compute_fp=True)
+    fp = fp + (len(b.free_fp_scores) - np.searchsorted(b.free_fp_scores, thresholds, side="left"))
+    return thresholds, tp, fp, sim
+
+
 def precision_curves(labels, cls, difficulty, metric, protocol, dc_threshold):
     """Interpolated precision (and AOS) at the 41 recall samples; zeros past the last."""
     b = make_batch(labels, cls, difficulty, metric, protocol, dc_threshold)
     precision, orientation = np.zeros(N_SAMPLE_PTS), np.zeros(N_SAMPLE_PTS)
     if b.n_gt == 0:
         return precision, orientation
-    _, _, _, scores = match(b, np.zeros(1), compute_fp=False)
-    thresholds = thresholds_along_recall(scores, b.n_gt)
-    if len(thresholds) == 0:
-        return precision, orientation
-    tp, fp, sim, _ = match(b, thresholds, compute_fp=True)
-    fp = fp + (len(b.free_fp_scores) - np.searchsorted(b.free_fp_scores, thresholds, side="left"))
+    thresholds, tp, fp, sim = _statistics(b)
     k = len(thresholds)
     precision[:k] = tp / np.maximum(tp + fp, 1)
     orientation[:k] = sim / np.maximum(tp + fp, 1)
     precision = np.maximum.accumulate(precision[::-1])[::-1]
     orientation = np.maximum.accumulate(orientation[::-1])[::-1]
     return precision, orientation
+
+
+def operating_points(gt_objects, det_objects, cls="All", difficulty=1, metric="bev", protocol="paper"):
+    """The precision-recall curve as score thresholds: at each of the devkit's sampled thresholds
+    its (uninterpolated) precision, recall and F1, and the threshold of the best F1 (how a
+    detector's default score threshold is chosen here)."""
+    labels = flatten(gt_objects, det_objects)
+    dc_threshold = OFFICIAL[cls] if protocol == "official" else PAPER_DONTCARE_OVERLAP
+    b = make_batch(labels, cls, difficulty, metric, protocol, dc_threshold)
+    thresholds, tp, fp, _ = _statistics(b) if b.n_gt else (np.zeros(0),) * 4
+    precision = tp / np.maximum(tp + fp, 1)
+    recall = tp / max(b.n_gt, 1)
+    f1 = 2 * precision * recall / np.maximum(precision + recall, 1e-12)
+    best = int(np.argmax(f1)) if len(f1) else None
+    return {"class": cls, "difficulty": DIFFICULTIES[difficulty], "metric": metric, "protocol": protocol,
+            "thresholds": thresholds.tolist(), "precision": precision.tolist(), "recall": recall.tolist(),
+            "f1": f1.tolist(), "best_f1_threshold": None if best is None else float(thresholds[best]),
+            "best_f1": None if best is None else float(f1[best])}
 
 
 def average_precision(precision, points):
@@ -369,6 +393,16 @@ def format_table(result):
     return "\n".join(lines)
 
 
+def format_operating_points(points):
+    lines = [f"{points['class']} {points['difficulty']} {points['metric']} ({points['protocol']} protocol): "
+             "threshold  precision  recall  F1"]
+    lines += [f"  {t:9.4f}  {p:9.3f}  {r:6.3f}  {f:5.3f}"
+              for t, p, r, f in zip(points["thresholds"], points["precision"], points["recall"], points["f1"])]
+    if points["best_f1_threshold"] is not None:
+        lines.append(f"best F1 {points['best_f1']:.3f} at score threshold {points['best_f1_threshold']:.4f}")
+    return "\n".join(lines)
+
+
 def plot_curves(curves, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -397,17 +431,28 @@ def main(argv=None):
     p.add_argument("--split", help="ImageSets name or a file of frame ids (default: every file in --gt-dir)")
     p.add_argument("--protocol", choices=["official", "paper"], default="official")
     p.add_argument("--json", help="write the result here (and precision-recall curves beside it as PNG)")
+    p.add_argument("--operating-points", metavar="CLASS",
+                   help="also print the moderate BEV curve of CLASS (All under --protocol paper) as score "
+                        "thresholds with precision, recall and F1, and the threshold of the best F1")
     args = p.parse_args(argv)
     try:
         start = time.perf_counter()
         _, gts, dets = load_folders(args.gt_dir, args.det_dir, args.split)
         curves = {}
         result = evaluate_frames(gts, dets, args.protocol, curves)
+        if args.operating_points:
+            known = ["All", *PAPER] if args.protocol == "paper" else list(OFFICIAL)
+            if args.operating_points not in known:
+                raise ValueError(f"--operating-points {args.operating_points!r}: one of {', '.join(known)} "
+                                 f"under --protocol {args.protocol}")
+            result["operating_points"] = operating_points(gts, dets, args.operating_points, protocol=args.protocol)
         result["frames"], result["seconds"] = len(gts), round(time.perf_counter() - start, 2)
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(format_table(result))
+    if args.operating_points:
+        print(format_operating_points(result["operating_points"]))
     print(f"{len(gts)} frames in {result['seconds']} s")
     if args.json:
         write_text_atomic(args.json, json.dumps(result, indent=2))

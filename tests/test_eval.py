@@ -260,3 +260,17 @@ def test_class_recall_counts_found_and_named_objects():
     assert ke.class_recall([[car()]], [wrong])["found"] == 1.0
     assert ke.class_recall([[car()]], [wrong])["named"] == 0.0
     assert ke.class_recall([[car()]], [[]])["found"] == 0.0
+
+
+def test_operating_points_pick_the_threshold_of_the_best_f1():
+    """41 frames, each a found car at 0.9 and a stray box; the strays score 0.95 in 10 frames and
+    0.5 in the rest. At 0.9 precision 41/51, recall 1 (F1 0.89); at 0.5, 41/82 (F1 0.67); the
+    best F1 is at 0.9, and what the curve reports matches the hand count."""
+    stray = lambda s: car(600, 100, 700, 180, z=30, x=10, score=s)
+    gts = [[car()] for _ in range(41)]
+    dets = [[car(score=0.9), stray(0.95 if i < 10 else 0.5)] for i in range(41)]
+    points = ke.operating_points(gts, dets, cls="Car", metric="bev", protocol="official")
+    assert points["best_f1_threshold"] == pytest.approx(0.9)
+    i = points["thresholds"].index(0.9)
+    assert points["precision"][i] == pytest.approx(41 / 51) and points["recall"][i] == 1
+    assert points["best_f1"] == pytest.approx(2 * (41 / 51) / (1 + 41 / 51))
