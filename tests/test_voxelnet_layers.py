@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import tensorflow as tf
 
-from voxelnet_keras.layers import SparseConv3DBNReLU, _conv_nd
+from voxelnet_keras.layers import BatchNorm, ConvBNReLU, SparseConv3DBNReLU, _conv_nd, matmul_kernel_gradients_needed
 from voxelnet_keras.loss import voxelnet_loss
 from voxelnet_keras.config import load_config
 
@@ -15,14 +15,15 @@ from voxelnet_keras.config import load_config
                                                  ((1, 5, 8, 8, 3), (3, 3, 3, 3, 6), (1, 1, 1)),
                                                  ((2, 10, 12, 4), (3, 3, 4, 5), (2, 2)),
                                                  ((1, 9, 9, 4), (3, 3, 4, 4), (1, 1))])
-def test_conv_gradients_equal_tensorflow(shape, kernel, strides):
+@pytest.mark.parametrize("matmul_gradient", [True, False])
+def test_conv_gradients_equal_tensorflow(shape, kernel, strides, matmul_gradient):
     rng = np.random.default_rng(0)
     x = tf.constant(rng.normal(size=shape), tf.float32)
     k = tf.constant(rng.normal(size=kernel), tf.float32)
     conv = tf.nn.conv3d if len(kernel) == 5 else tf.nn.conv2d
     with tf.GradientTape(persistent=True) as tape:
         tape.watch([x, k])
-        ours = _conv_nd(x, k, strides)
+        ours = _conv_nd(x, k, strides, matmul_gradient)
         ref = conv(x, k, strides=[1, *strides, 1], padding="VALID")
         weights = tf.constant(rng.normal(size=ref.shape), tf.float32)
         l_ours, l_ref = tf.reduce_sum(ours * weights), tf.reduce_sum(ref * weights)
@@ -69,3 +70,26 @@ def test_loss_against_hand_computation():
     assert float(cls) == pytest.approx(expected_cls, rel=1e-5)
     assert float(reg_loss) == pytest.approx(0.125 + 1.5, rel=1e-6)
     assert float(total) == pytest.approx(expected_cls + 1.625, rel=1e-5)
+
+
+def test_matmul_kernel_gradients_only_where_no_gpu():
+    """The CPU workaround is chosen only without a GPU; asked for, either path is taken."""
+    has_gpu = bool(tf.config.list_physical_devices("GPU"))
+    assert matmul_kernel_gradients_needed() == (not has_gpu)
+    assert ConvBNReLU(4, (1, 1), (1, 1)).matmul_gradient == (not has_gpu)
+    assert ConvBNReLU(4, (1, 1), (1, 1), matmul_gradient=False).matmul_gradient is False
+
+
+def test_batchnorm_frame_statistics_at_inference_leave_the_averages_alone():
+    rng = np.random.default_rng(2)
+    x = tf.constant(rng.normal(3.0, 2.0, size=(1, 5, 6, 4)), tf.float32)
+    frame, moving = BatchNorm(inference_statistics="frame"), BatchNorm(inference_statistics="moving")
+    for bn in (frame, moving):
+        bn(x, training=True)                                        # one training step moves the averages
+    averages = frame.moving_mean.numpy().copy()
+    y = frame(x, training=False).numpy()
+    np.testing.assert_allclose(y.mean((0, 1, 2)), 0, atol=1e-5)     # normalised by its own statistics
+    np.testing.assert_allclose(frame.moving_mean.numpy(), averages)  # and nothing updated
+    np.testing.assert_allclose(moving(x, training=False).numpy(),
+                               (x.numpy() - moving.moving_mean.numpy()) / np.sqrt(moving.moving_var.numpy() + 1e-3),
+                               rtol=1e-5, atol=1e-5)

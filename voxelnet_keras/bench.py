@@ -72,27 +72,27 @@ def time_inference(config, weights, data, ids, precision, repeats):
         set_precision(precision)
         model, anchors = build_model(config), make_anchors(config)
     T = config["max_points_per_voxel"]
-    frame_stats = config["inference"].get("batchnorm", "frame") == "frame"   # as Detector runs it
 
     @tf.function(reduce_retracing=True)
     def vfe(inputs):
         point_mask = tf.range(T)[None, None, :] < inputs["num_points"][..., None]
-        return model.feature_net(tf.cast(inputs["features"], model.compute_dtype), point_mask, training=frame_stats)
+        features = model.feature_net(tf.cast(inputs["features"], tf.float32), point_mask, training=False)
+        return tf.cast(features, model.compute_dtype)
 
     @tf.function(reduce_retracing=True)
     def scatter(voxel_features, coords, num_points):
-        return model.middle.first(voxel_features, coords, num_points > 0, training=frame_stats)
+        return model.middle.first(voxel_features, coords, num_points > 0, training=False)
 
     @tf.function
     def middle(x):
         for conv in model.middle.rest:
-            x = conv(x, training=frame_stats)
+            x = conv(x, training=False)
         b, d, h, w, c = (tf.shape(x)[i] for i in range(5))
         return tf.reshape(tf.transpose(x, [0, 2, 3, 1, 4]), [b, h, w, x.shape[1] * x.shape[4]])
 
     @tf.function
     def rpn(x):
-        return model.rpn(x, training=frame_stats)
+        return model.rpn(x, training=False)
 
     rows, sizes = [], []
     for frame in ids:

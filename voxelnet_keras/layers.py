@@ -1,9 +1,10 @@
 """VoxelNet's layers in Keras 3 (TensorFlow backend), channels-last.
 
 Convolutions pad explicitly and symmetrically, as the paper writes them (Keras "same"
-with stride 2 pads 0 before and 1 after, which shifts every output cell). Their kernel
-gradients are computed as one matrix product per kernel offset, which is exact and avoids
-oneDNN's bf16 Conv3D weight-gradient kernels (they crash at the paper grid on AMX CPUs).
+with stride 2 pads 0 before and 1 after, which shifts every output cell). On a CPU their
+kernel gradients are computed as one matrix product per kernel offset, which is exact and
+avoids oneDNN's bf16 Conv3D weight-gradient kernels (they crash at the paper grid on AMX
+CPUs); on a GPU TensorFlow's own (cuDNN) gradients run.
 """
 import itertools
 
@@ -11,12 +12,25 @@ from .backend import tf
 from keras import layers
 
 
-class PointBatchNorm(layers.Layer):
-    """BatchNorm over the last axis of a flat list of real points, statistics in float32."""
+def matmul_kernel_gradients_needed():
+    """The matmul kernel gradients are a CPU workaround: used only where no GPU is visible."""
+    return not tf.config.list_physical_devices("GPU")
 
-    def __init__(self, momentum=0.99, epsilon=1e-3, **kwargs):
+
+class BatchNorm(layers.Layer):
+    """BatchNorm over the last axis, statistics in float32 over every other axis (for the VFE, a
+    flat list of real points, so padding never enters them).
+
+    Training normalises by the batch's statistics and updates the moving averages. Inference
+    (and validation, which must see what inference sees) uses `inference_statistics`: "frame",
+    each input's own statistics (what training with micro-batches of one frame sees; nothing is
+    updated), or "moving", the moving averages."""
+
+    def __init__(self, momentum=0.99, epsilon=1e-3, inference_statistics="frame", **kwargs):
         super().__init__(**kwargs)
-        self.momentum, self.epsilon = momentum, epsilon
+        if inference_statistics not in ("frame", "moving"):
+            raise ValueError(f"BatchNorm statistics at inference are 'frame' or 'moving', not {inference_statistics!r}")
+        self.momentum, self.epsilon, self.inference_statistics = momentum, epsilon, inference_statistics
 
     def build(self, input_shape):
         c = input_shape[-1]
@@ -27,12 +41,13 @@ class PointBatchNorm(layers.Layer):
 
     def call(self, x, training=False):
         x32 = tf.cast(x, tf.float32)
-        if training:
+        if training or self.inference_statistics == "frame":
             mean, var = tf.nn.moments(x32, axes=list(range(len(x.shape) - 1)))
-            self.moving_mean.assign(self.momentum * tf.cast(self.moving_mean, tf.float32) + (1 - self.momentum) * mean)
-            self.moving_var.assign(self.momentum * tf.cast(self.moving_var, tf.float32) + (1 - self.momentum) * var)
         else:
             mean, var = tf.cast(self.moving_mean, tf.float32), tf.cast(self.moving_var, tf.float32)
+        if training:
+            self.moving_mean.assign(self.momentum * tf.cast(self.moving_mean, tf.float32) + (1 - self.momentum) * mean)
+            self.moving_var.assign(self.momentum * tf.cast(self.moving_var, tf.float32) + (1 - self.momentum) * var)
         gamma, beta = tf.cast(self.gamma, tf.float32), tf.cast(self.beta, tf.float32)
         y = (x32 - mean) * tf.math.rsqrt(var + self.epsilon) * gamma + beta
         return tf.cast(y, x.dtype)
@@ -43,11 +58,11 @@ class VFE(layers.Layer):
     voxel's points, the max concatenated to every point (VoxelNet 2.1.1). Works on the flat
     list of real points (`voxel_of`: each point's voxel), so padding costs nothing."""
 
-    def __init__(self, units, concat=True, **kwargs):
+    def __init__(self, units, concat=True, bn_statistics="frame", **kwargs):
         super().__init__(**kwargs)
         self.concat = concat
-        self.linear = layers.Dense(units, use_bias=False)
-        self.bn = PointBatchNorm()
+        self.linear = layers.Dense(units, use_bias=False, dtype=self.dtype_policy)
+        self.bn = BatchNorm(inference_statistics=bn_statistics, dtype=self.dtype_policy)
 
     def call(self, points, voxel_of, n_voxels, training=False):
         h = tf.nn.relu(self.bn(self.linear(points), training=training))
@@ -85,11 +100,14 @@ def _kernel_gradient(x, dy, kernel_shape, strides):
     return tf.reshape(grads, kernel_shape)
 
 
-def _conv_nd(x, kernel, strides):
-    """VALID convolution (2D or 3D) whose kernel gradient is computed by matmuls (above)."""
+def _conv_nd(x, kernel, strides, matmul_gradient):
+    """VALID convolution (2D or 3D); with `matmul_gradient` its kernel gradient is computed by
+    matmuls (above), else by TensorFlow."""
     rank = len(kernel.shape) - 2
     conv = tf.nn.conv3d if rank == 3 else tf.nn.conv2d
     full_strides = [1, *strides, 1]
+    if not matmul_gradient:
+        return conv(x, kernel, strides=full_strides, padding="VALID")
 
     @tf.custom_gradient
     def run(x, kernel):
@@ -107,12 +125,14 @@ def _conv_nd(x, kernel, strides):
 
 
 class ConvBNReLU(layers.Layer):
-    """Conv(cout, k=3, stride, symmetric pad) + BatchNorm + ReLU, 2D or 3D."""
+    """Conv(cout, k=3, stride, symmetric pad) + BatchNorm + ReLU, 2D or 3D. `matmul_gradient`:
+    kernel gradients by matmuls (default: where no GPU is visible)."""
 
-    def __init__(self, filters, strides, padding, **kwargs):
+    def __init__(self, filters, strides, padding, bn_statistics="frame", matmul_gradient=None, **kwargs):
         super().__init__(**kwargs)
         self.filters, self.strides, self.padding = filters, tuple(strides), tuple(padding)
-        self.bn = layers.BatchNormalization(epsilon=1e-3, momentum=0.99)
+        self.matmul_gradient = matmul_kernel_gradients_needed() if matmul_gradient is None else matmul_gradient
+        self.bn = BatchNorm(inference_statistics=bn_statistics)
 
     def build(self, input_shape):
         rank = len(self.strides)
@@ -121,7 +141,7 @@ class ConvBNReLU(layers.Layer):
 
     def call(self, x, training=False):
         pads = [[0, 0], *[[p, p] for p in self.padding], [0, 0]]
-        y = _conv_nd(tf.pad(x, pads), tf.cast(self.kernel, x.dtype), self.strides)
+        y = _conv_nd(tf.pad(x, pads), tf.cast(self.kernel, x.dtype), self.strides, self.matmul_gradient)
         return tf.nn.relu(self.bn(y, training=training))
 
 
@@ -129,11 +149,11 @@ class PatchDeconvBNReLU(layers.Layer):
     """Transposed convolution with kernel == stride and no padding (each input cell paints its
     own k x k patch), as one matmul and depth_to_space; then BatchNorm + ReLU."""
 
-    def __init__(self, filters, stride, **kwargs):
+    def __init__(self, filters, stride, bn_statistics="frame", **kwargs):
         super().__init__(**kwargs)
         self.filters, self.stride = filters, stride
         self.linear = layers.Dense(filters * stride * stride, use_bias=False)
-        self.bn = layers.BatchNormalization(epsilon=1e-3, momentum=0.99)
+        self.bn = BatchNorm(inference_statistics=bn_statistics)
 
     def call(self, x, training=False):
         y = tf.nn.depth_to_space(self.linear(x), self.stride)
@@ -146,11 +166,11 @@ class SparseConv3DBNReLU(layers.Layer):
     27 output cells it reaches. The result equals the dense Conv3D of the scattered grid, at
     about 1% of its cost, and needs no Conv3D kernel gradient. BatchNorm + ReLU follow."""
 
-    def __init__(self, filters, grid, strides=(2, 1, 1), padding=(1, 1, 1), **kwargs):
+    def __init__(self, filters, grid, strides=(2, 1, 1), padding=(1, 1, 1), bn_statistics="frame", **kwargs):
         super().__init__(**kwargs)
         self.filters, self.grid, self.strides, self.padding = filters, tuple(grid), strides, padding
         self.out_grid = tuple((g + 2 * p - 3) // s + 1 for g, p, s in zip(grid, padding, strides))
-        self.bn = layers.BatchNormalization(epsilon=1e-3, momentum=0.99)
+        self.bn = BatchNorm(inference_statistics=bn_statistics)
 
     def build(self, input_shape):
         self.kernel = self.add_weight(shape=(3, 3, 3, input_shape[-1], self.filters),

@@ -6,17 +6,19 @@ import keras
 from keras import layers
 
 from .config import grid_shape
-from .layers import VFE, ConvBNReLU, PatchDeconvBNReLU, PointBatchNorm, SparseConv3DBNReLU
+from .layers import VFE, BatchNorm, ConvBNReLU, PatchDeconvBNReLU, SparseConv3DBNReLU
 
 
 class FeatureNet(layers.Layer):
-    """VFE-1(7, 32), VFE-2(32, 128), FC(128 -> 128) + BN + ReLU, max over points (2.1.1)."""
+    """VFE-1(7, 32), VFE-2(32, 128), FC(128 -> 128) + BN + ReLU, max over points (2.1.1).
+    Always float32: bfloat16's 8 mantissa bits would round the absolute coordinates to 0.5 m at
+    64 m, more than a voxel and than the offsets to the voxel mean that carry the local shape."""
 
-    def __init__(self, channels, **kwargs):
-        super().__init__(**kwargs)
-        self.vfes = [VFE(c // 2) for c in channels]
-        self.fc = layers.Dense(channels[-1], use_bias=False)
-        self.bn = PointBatchNorm()
+    def __init__(self, channels, bn_statistics="frame", **kwargs):
+        super().__init__(dtype="float32", **kwargs)
+        self.vfes = [VFE(c // 2, bn_statistics=bn_statistics, dtype=self.dtype_policy) for c in channels]
+        self.fc = layers.Dense(channels[-1], use_bias=False, dtype=self.dtype_policy)
+        self.bn = BatchNorm(inference_statistics=bn_statistics, dtype=self.dtype_policy)
 
     def call(self, features, point_mask, training=False):
         """features (B, K, T, 7) with point_mask (B, K, T) -> (B, K, C); empty voxels give 0."""
@@ -37,11 +39,11 @@ class MiddleLayers(layers.Layer):
     """Conv3D(128, 64, 3, (2,1,1), (1,1,1)); Conv3D(64, 64, 3, 1, (0,1,1)); Conv3D(64, 64, 3,
     (2,1,1), (1,1,1)); each + BN + ReLU; then (D, C) folded into channels (2.1.2)."""
 
-    def __init__(self, channels, grid, **kwargs):
+    def __init__(self, channels, grid, bn_statistics="frame", **kwargs):
         super().__init__(**kwargs)
-        self.first = SparseConv3DBNReLU(channels[0], grid)
-        self.rest = [ConvBNReLU(channels[1], (1, 1, 1), (0, 1, 1)),
-                     ConvBNReLU(channels[2], (2, 1, 1), (1, 1, 1))]
+        self.first = SparseConv3DBNReLU(channels[0], grid, bn_statistics=bn_statistics)
+        self.rest = [ConvBNReLU(channels[1], (1, 1, 1), (0, 1, 1), bn_statistics),
+                     ConvBNReLU(channels[2], (2, 1, 1), (1, 1, 1), bn_statistics)]
 
     def call(self, voxel_features, coords, voxel_mask, training=False):
         x = self.first(voxel_features, coords, voxel_mask, training=training)
@@ -56,13 +58,13 @@ class RPN(layers.Layer):
     """Three blocks (a stride-2 conv, then stride-1 convs), each up-sampled to half the input
     and concatenated; 1x1 convs give the score and regression maps (Fig. 4)."""
 
-    def __init__(self, blocks, up_channels, anchors_per_cell, **kwargs):
+    def __init__(self, blocks, up_channels, anchors_per_cell, bn_statistics="frame", **kwargs):
         super().__init__(**kwargs)
-        self.blocks = [[ConvBNReLU(c, (2, 2), (1, 1))] + [ConvBNReLU(c, (1, 1), (1, 1)) for _ in range(n - 1)]
-                       for c, n in blocks]
+        self.blocks = [[ConvBNReLU(c, (2, 2), (1, 1), bn_statistics)] +
+                       [ConvBNReLU(c, (1, 1), (1, 1), bn_statistics) for _ in range(n - 1)] for c, n in blocks]
         # Deconv(3, s1, p1) is a 3x3 'same' convolution; the others paint k x k patches.
-        self.ups = [ConvBNReLU(up_channels, (1, 1), (1, 1)), PatchDeconvBNReLU(up_channels, 2),
-                    PatchDeconvBNReLU(up_channels, 4)]
+        self.ups = [ConvBNReLU(up_channels, (1, 1), (1, 1), bn_statistics),
+                    PatchDeconvBNReLU(up_channels, 2, bn_statistics), PatchDeconvBNReLU(up_channels, 4, bn_statistics)]
         # Start every anchor at probability 0.01 (RetinaNet's prior): nearly all anchors are
         # negative, so the first steps need not push 70,000 scores down from 0.5.
         self.score = layers.Conv2D(anchors_per_cell, 1, dtype="float32", name="score",
@@ -85,17 +87,19 @@ class VoxelNet(keras.Model):
         super().__init__(**kwargs)
         self.config = config
         anchors_per_cell = len(config["anchor"]["yaws_deg"])
-        self.feature_net = FeatureNet(config["vfe_channels"])
-        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config))
-        self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell)
+        # BatchNorm statistics at inference and validation: each frame's own or the moving averages
+        bn = config["inference"].get("batchnorm", "frame")
+        self.feature_net = FeatureNet(config["vfe_channels"], bn)
+        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn)
+        self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell, bn)
 
     def call(self, inputs, training=False):
         features, coords, num_points = inputs["features"], inputs["coords"], inputs["num_points"]
         T = features.shape[2]
         point_mask = tf.range(T)[None, None, :] < num_points[..., None]    # (B, K, T)
         voxel_mask = num_points > 0
-        features = tf.cast(features, self.compute_dtype)
-        voxel_features = self.feature_net(features, point_mask, training=training)
+        voxel_features = self.feature_net(tf.cast(features, tf.float32), point_mask, training=training)
+        voxel_features = tf.cast(voxel_features, self.compute_dtype)
         grid = self.middle(voxel_features, coords, voxel_mask, training=training)
         return self.rpn(grid, training=training)
 
