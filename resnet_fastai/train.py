@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from kitti.io import write_text_atomic
+from kitti.runs import prepare_run_dir
 
 PAPER_STAGE1_LR, PAPER_STAGE2_LR = "3e-3", "1e-6:1e-5"
 
@@ -206,14 +207,7 @@ def lr_text(lr):
 def prepare_out(out, args):
     """A run folder for these settings: an --out made with other settings is refused."""
     record = {k: v for k, v in vars(args).items() if k not in ("out", "overwrite")}
-    path = out / "run.json"
-    if path.is_file() and json.loads(path.read_text()) != record:
-        if not args.overwrite:
-            sys.exit(f"error: {out} holds a run with other settings ({path}); use another --out, "
-                     "or --overwrite to start afresh")
-        (out / "checkpoint.pth").unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(path, json.dumps(record, indent=2))
+    prepare_run_dir(out, record, args.overwrite, reset=lambda o: (o / "checkpoint.pth").unlink(missing_ok=True))
 
 
 def main(argv=None):

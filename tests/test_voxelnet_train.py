@@ -37,6 +37,46 @@ def test_output_shapes_at_paper_grid(sample):
     assert np.isfinite(score.numpy()).all()
 
 
+def test_vfe_runs_in_float32_under_bf16(sample):
+    """bfloat16 would round the absolute coordinates (a 0.5 m step at 64 m) before the first VFE."""
+    import keras
+    import tensorflow as tf
+    from voxelnet_keras.config import load_config
+    from voxelnet_keras.model import build_model
+    from voxelnet_keras.voxelize import voxelize
+    config = load_config("small")
+    points, calib = sample.velodyne("000001"), sample.calib("000001")
+    v = voxelize(points[kitti.fov_mask(points, calib, (375, 1242))], config)
+    keras.mixed_precision.set_dtype_policy("mixed_bfloat16")
+    try:
+        model = build_model(config)
+        inputs = {k: tf.constant(x[None]) for k, x in v.items()}
+        point_mask = tf.range(v["features"].shape[1])[None, None] < inputs["num_points"][..., None]
+        vfe_out = model.feature_net(tf.cast(inputs["features"], tf.float32), point_mask)
+        score, _ = model(inputs)
+    finally:
+        keras.mixed_precision.set_dtype_policy("float32")
+    assert model.feature_net.compute_dtype == "float32" and vfe_out.dtype == tf.float32
+    assert all(layer.compute_dtype == "float32" for layer in model.feature_net.vfes)
+    assert model.rpn.blocks[0][0].compute_dtype == "bfloat16"           # the rest stays bf16
+    assert np.isfinite(score.numpy()).all()
+
+
+def test_validation_and_inference_use_the_same_batchnorm_statistics(small_run, sample_root):
+    """The last epoch's val_loss, recomputed from the saved weights as the Detector runs them."""
+    from voxelnet_keras.data import FrameSource, tf_dataset
+    from voxelnet_keras.loss import voxelnet_loss
+    from voxelnet_keras.predict import Detector
+    config = json.loads((small_run / "config.json").read_text())
+    detector = Detector(config, small_run / "voxelnet.weights.h5")
+    source = FrameSource(sample_root, config)
+    losses = []
+    for batch in tf_dataset(source, source.data.ids("sample"), 1):
+        score, regression = detector.forward({k: batch[k] for k in ("features", "coords", "num_points")})
+        losses.append(float(voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config)[0]))
+    assert np.mean(losses) == pytest.approx(float(history(small_run)[-1]["val_loss"]), rel=1e-4)
+
+
 @pytest.fixture(scope="module")
 def one_frame_split(tmp_path_factory):
     path = tmp_path_factory.mktemp("split") / "one.txt"
@@ -58,7 +98,12 @@ def test_short_run_loss_falls_and_writes_outputs(small_run):
     assert [int(r["epoch"]) for r in rows] == list(range(1, 9))
     first, last = float(rows[0]["loss"]), float(rows[-1]["loss"])
     assert last < 0.6 * first, (first, last)
-    assert float(rows[-1]["val_loss"]) < float(rows[0]["val_loss"])
+    # Validation sees what inference sees (each frame's BatchNorm statistics): the positives'
+    # score rises from the prior's 0.01 towards 1 and the best val loss is below the first.
+    assert float(rows[-1]["val_pos_score"]) > float(rows[0]["val_pos_score"]) + 0.2
+    assert min(float(r["val_loss"]) for r in rows[1:]) < float(rows[0]["val_loss"])
+    for key in ("pos_score", "neg_above", "val_neg_above", "val_boxes_per_frame"):
+        assert np.isfinite(float(rows[-1][key])), key
     for name in ("voxelnet.weights.h5", "history.csv", "loss.png", "config.json", "tensorboard"):
         assert (small_run / name).exists(), name
 
@@ -141,3 +186,44 @@ def test_kill_9_then_resume_holds_every_epoch_once(sample_root, tmp_path):
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"resuming {tmp_path / 'run'} after epoch" in resumed.stdout
     assert [int(r["epoch"]) for r in history(tmp_path / "run")] == [1, 2, 3, 4, 5]
+
+
+def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights(sample_root, tmp_path):
+    """Step checkpoints every 2 optimizer steps; killed inside epoch 1 of 2, the rerun resumes at
+    the last one and ends with the weights of an uninterrupted run (fp32, same seed)."""
+    import signal
+    import time
+    import h5py
+
+    def args(out):
+        return ["voxelnet_keras.train", "--config", "small", "--data-root", str(sample_root), "--split", "sample",
+                "--out", str(out), "--epochs", "2", "--batch-size", "1", "--no-augment", "--checkpoint-every", "2"]
+
+    straight = run(*args(tmp_path / "straight"))
+    assert straight.returncode == 0, straight.stderr[-2000:]
+    proc = subprocess.Popen([sys.executable, "-m", *args(tmp_path / "killed")], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    index = tmp_path / "killed" / "checkpoints" / "checkpoint"
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None and not (index.is_file() and "ckpt-2" in index.read_text()):
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / "killed" / "history.csv").is_file(), "killed after epoch 1: not mid-epoch"
+    resumed = run(*args(tmp_path / "killed"))
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "resuming" in resumed.stdout and "of epoch 1" in resumed.stdout, resumed.stdout[:500]
+    rows = history(tmp_path / "killed")
+    assert [int(r["epoch"]) for r in rows] == [1, 2] and int(rows[-1]["steps"]) == 12
+    for a, b in zip(history(tmp_path / "straight"), rows):
+        assert float(a["loss"]) == pytest.approx(float(b["loss"]), rel=1e-5)
+
+    def weights(path):
+        with h5py.File(path, "r") as f:
+            out = []
+            f.visititems(lambda name, obj: out.append((name, obj[()])) if isinstance(obj, h5py.Dataset) else None)
+            return out
+
+    for (name, a), (_, b) in zip(weights(tmp_path / "straight" / "voxelnet.weights.h5"),
+                                 weights(tmp_path / "killed" / "voxelnet.weights.h5")):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=name)

@@ -58,11 +58,13 @@ SIGNATURE = {"features": ((None, None, 7), "float32"), "coords": ((None, 3), "in
              "num_points": ((None,), "int32"), "labels": ((None,), "int8"), "residuals": ((None, 7), "float32")}
 
 
-def tf_dataset(source, ids, batch_size, shuffle=False, epoch=0):
-    """tf.data pipeline over `ids`; voxel counts are padded per batch (padding has 0 points)."""
+def tf_dataset(source, ids, batch_size, shuffle=False, epoch=0, skip=0):
+    """tf.data pipeline over `ids`; voxel counts are padded per batch (padding has 0 points).
+    The order is seeded by (seed, epoch); `skip` leaves out its first frames (a resumed epoch)."""
     from .backend import tf
     T = source.config["max_points_per_voxel"]
     order = np.random.default_rng([source.seed, epoch]).permutation(len(ids)) if shuffle else np.arange(len(ids))
+    order = order[skip:]
 
     def generate():
         for i in order:

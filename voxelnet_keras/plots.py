@@ -7,17 +7,28 @@ import matplotlib.pyplot as plt
 from .runio import save_figure_atomic
 
 
+def _series(history, key):
+    """(epochs, values) of the rows that hold `key` (validation may run every few epochs)."""
+    rows = [r for r in history if r.get(key) not in (None, "")]
+    return [int(r["epoch"]) for r in rows], [float(r[key]) for r in rows]
+
+
 def plot_history(history, path):
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
-    epochs = [int(r["epoch"]) for r in history]
+    """Fig. 3.1 (training and validation loss) and the validation split's moderate BEV AP."""
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.5))
     for ax, prefix, title in ((axes[0], "", "training"), (axes[1], "val_", "validation")):
         for key in ("loss", "cls_loss", "reg_loss"):
-            values = [float(r[prefix + key]) if r.get(prefix + key) not in (None, "") else None for r in history]
-            if any(v is not None for v in values):
-                ax.plot(epochs, values, label=key)
+            epochs, values = _series(history, prefix + key)
+            if values:
+                ax.plot(epochs, values, marker="." if prefix else None, label=key)
         ax.set_title(f"VoxelNet {title} loss")
         ax.set_xlabel("epoch")
         if ax.lines:
             ax.legend()
+    epochs, values = _series(history, "val_bev_ap")
+    axes[2].plot(epochs, values, marker=".")
+    axes[2].set_title("validation: moderate BEV AP (R11, paper protocol)")
+    axes[2].set_xlabel("epoch")
+    axes[2].set_ylim(0, 100)
     save_figure_atomic(fig, path)
     plt.close(fig)

@@ -30,8 +30,10 @@ def sigmoid(x):
     return 1 / (1 + np.exp(-x))
 
 
-def detect(score_logits, regression, anchors, config, score_threshold=None):
-    """One frame's maps (H, W, A) and (H, W, 7A) -> LiDAR boxes (M, 7) and scores (M,)."""
+def detect(score_logits, regression, anchors, config, score_threshold=None, counts=None):
+    """One frame's maps (H, W, A) and (H, W, 7A) -> LiDAR boxes (M, 7) and scores (M,).
+    `counts`, a dict, receives the boxes above the threshold ("candidates") and those NMS keeps
+    before the `max_detections` cap ("after_nms"), so a cap that hides false positives shows."""
     inf = config["inference"]
     threshold = inf["score_threshold"] if score_threshold is None else score_threshold
     flat_anchors = anchors.reshape(-1, 7)
@@ -39,7 +41,10 @@ def detect(score_logits, regression, anchors, config, score_threshold=None):
     candidates = np.nonzero(scores >= threshold)[0]
     candidates = candidates[np.argsort(-scores[candidates], kind="stable")[:inf["pre_nms_top_k"]]]
     boxes = decode(np.asarray(regression, np.float64).reshape(-1, 7)[candidates], flat_anchors[candidates])
-    keep = rotated_nms(boxes, scores[candidates], inf["nms_iou"], inf["max_detections"])
+    keep = rotated_nms(boxes, scores[candidates], inf["nms_iou"])
+    if counts is not None:
+        counts.update(candidates=len(candidates), after_nms=len(keep))
+    keep = keep[:inf["max_detections"]]
     return boxes[keep], scores[candidates][keep]
 
 

@@ -37,13 +37,11 @@ class Detector:
             self.model.load_weights(weights)
         except Exception as err:  # h5py and Keras raise many types for a bad file
             raise ValueError(f"cannot load VoxelNet weights {weights} for config {config['name']!r}: {err}") from None
-        # BatchNorm at inference: each frame's own statistics ("frame", as training with micro-batches
-        # of one frame sees them) or the moving averages ("moving"); see README deviations.
-        frame_statistics = config["inference"].get("batchnorm", "frame") == "frame"
-        self.forward = tf.function(lambda inputs: self.model(inputs, training=frame_statistics), reduce_retracing=True)
+        # BatchNorm at inference follows the config's inference.batchnorm (see layers.BatchNorm)
+        self.forward = tf.function(lambda inputs: self.model(inputs, training=False), reduce_retracing=True)
 
-    def detect_points(self, points, calib, image_shape, score_threshold=None, timing=None):
-        """FOV-cropped points -> (LiDAR boxes, scores, KITTI objects)."""
+    def detect_points(self, points, calib, image_shape, score_threshold=None, timing=None, counts=None):
+        """FOV-cropped points -> (LiDAR boxes, scores, KITTI objects); `counts` as postprocess.detect."""
         from .postprocess import detect, to_kitti_objects
         from .voxelize import voxelize
         timing = {} if timing is None else timing
@@ -53,18 +51,20 @@ class Detector:
         t = time.perf_counter()
         if len(voxels["coords"]) == 0:
             timing["network"] = timing["postprocess"] = 0.0
+            if counts is not None:
+                counts.update(candidates=0, after_nms=0)
             return np.zeros((0, 7)), np.zeros(0), []
         inputs = {k: self.tf.constant(v[None]) for k, v in voxels.items()}
         score, regression = self.forward(inputs)
         score, regression = score[0].numpy(), regression[0].numpy()
         timing["network"] = time.perf_counter() - t
         t = time.perf_counter()
-        boxes, scores = detect(score, regression, self.anchors, self.config, score_threshold)
+        boxes, scores = detect(score, regression, self.anchors, self.config, score_threshold, counts)
         objects = to_kitti_objects(boxes, scores, calib, image_shape)
         timing["postprocess"] = time.perf_counter() - t
         return boxes, scores, objects
 
-    def detect_frame(self, data, frame_id, score_threshold=None, timing=None):
+    def detect_frame(self, data, frame_id, score_threshold=None, timing=None, counts=None):
         """One frame of a kitti.Dataset, read, FOV-cropped and detected."""
         import kitti
         from .data import finite_points
@@ -76,7 +76,7 @@ class Detector:
         t = time.perf_counter()
         points = points[kitti.fov_mask(points, calib, shape)]
         timing["fov"] = time.perf_counter() - t
-        return self.detect_points(points, calib, shape, score_threshold, timing)
+        return self.detect_points(points, calib, shape, score_threshold, timing, counts)
 
 
 def main(argv=None):
@@ -101,13 +101,17 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     totals = {s: [] for s in STAGES}
+    uncapped = []
     for frame_id in ids:
-        timing = {}
-        _, _, objects = detector.detect_frame(data, frame_id, args.score_threshold, timing)
+        timing, counts = {}, {}
+        _, _, objects = detector.detect_frame(data, frame_id, args.score_threshold, timing, counts)
         kitti.write_labels(out / f"{frame_id}.txt", objects)
         for s in STAGES:
             totals[s].append(timing.get(s, 0.0))
-        print(f"{frame_id}: {len(objects)} detections")
+        uncapped.append(counts["after_nms"])
+        print(f"{frame_id}: {len(objects)} detections ({counts['after_nms']} after NMS, before the cap of "
+              f"{config['inference']['max_detections']})")
+    print(f"boxes per frame after NMS, before the cap: mean {np.mean(uncapped):.1f}, max {max(uncapped)}")
     skip = 1 if len(ids) > 1 else 0  # the first frame traces the graph
     print("median ms per frame (first frame excluded): " + ", ".join(
         f"{s} {1000 * np.median(v[skip:]):.1f}" for s, v in totals.items()) +

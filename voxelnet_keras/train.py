@@ -2,14 +2,16 @@
 
 python -m voxelnet_keras.train --config paper --data-root R --split train [--val-split val]
     --out RUN [--epochs N] [--batch-size B] [--accum-steps A] [--no-augment]
-    [--precision fp32|bf16|fp16] [--seed S]
+    [--precision fp32|bf16|fp16] [--seed S] [--checkpoint-every N]
 
-Rerunning the same command with the same --out resumes after the last completed epoch.
+Rerunning the same command with the same --out resumes from the last checkpoint: the end of an
+epoch, or a step checkpoint inside one (the epoch's seeded order then skips the steps done).
 """
 import argparse
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -17,8 +19,12 @@ from pathlib import Path
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
 from kitti.io import write_text_atomic
+from kitti.runs import prepare_run_dir
 
-HISTORY_FIELDS = ["epoch", "loss", "cls_loss", "reg_loss", "val_loss", "val_cls_loss", "val_reg_loss", "lr", "grad_norm", "seconds"]
+CHECKPOINT_SECONDS = 15 * 60      # default step-checkpoint interval: what a Colab disconnect may cost
+HISTORY_FIELDS = ["epoch", "steps", "loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_cls_loss",
+                  "val_reg_loss", "val_pos_score", "val_neg_above", "val_boxes_per_frame", "val_bev_ap", "lr", "grad_norm",
+                  "seconds"]
 
 
 def parse_args(argv=None):
@@ -26,12 +32,17 @@ def parse_args(argv=None):
     p.add_argument("--config", default="paper")
     p.add_argument("--data-root", required=True)
     p.add_argument("--split", default="train")
-    p.add_argument("--val-split")
+    p.add_argument("--val-split", help="frames to validate on after each epoch (losses, scores, boxes per frame, "
+                                       "and moderate BEV AP R11 of the paper protocol)")
+    p.add_argument("--val-every", type=int, default=1, help="validate after every N-th epoch (and the last)")
     p.add_argument("--out", required=True)
     p.add_argument("--epochs", type=int)
     p.add_argument("--batch-size", type=int, help="effective batch: frames per SGD step (default: the config's, 16)")
     p.add_argument("--accum-steps", type=int, help="micro-batches accumulated per SGD step (default: the batch size, "
                                                    "i.e. micro-batches of one frame)")
+    p.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
+                   help="also checkpoint every N optimizer steps inside an epoch (default 0: every 15 minutes of "
+                        "training); rerunning the command resumes from the last one, mid-epoch")
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
     p.add_argument("--seed", type=int, default=0)
@@ -64,20 +75,19 @@ def batch_plan(train_cfg, batch_size, accum_steps):
     return effective // accum, accum
 
 
-def prepare_run_dir(out, run_record, overwrite):
-    out = Path(out)
-    record_path = out / "run.json"
-    if record_path.is_file():
-        old = json.loads(record_path.read_text())
-        if old != run_record and not overwrite:
-            sys.exit(f"error: {out} holds a run with other settings ({record_path}); "
-                     "use another --out, or --overwrite to start afresh")
-        if old != run_record:
-            import shutil
-            shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(record_path, json.dumps(run_record, indent=2))
-    return out
+def score_counts(score_logits, labels, threshold):
+    """(sum of the positives' probabilities, positives, negatives at or above `threshold`,
+    negatives): what says whether the score head is learning, summed over a micro-batch."""
+    from .backend import tf
+    p = tf.reshape(tf.sigmoid(tf.cast(score_logits, tf.float32)), tf.shape(labels))
+    pos, neg = labels == 1, labels == 0
+    count = lambda mask: tf.reduce_sum(tf.cast(mask, tf.float32))
+    return tf.stack([tf.reduce_sum(tf.where(pos, p, 0.0)), count(pos), count(neg & (p >= threshold)), count(neg)])
+
+
+def score_summary(counts):
+    """Mean positive probability and share of negatives above the threshold from summed counts."""
+    return counts[0] / max(counts[1], 1), counts[2] / max(counts[3], 1)
 
 
 def main(argv=None):
@@ -89,7 +99,9 @@ def main(argv=None):
     from .config import load_config
     from .data import FrameSource, tf_dataset
     from .loss import voxelnet_loss
+    from kitti.eval import evaluate_frames
     from .model import build_model
+    from .postprocess import detect, to_kitti_objects
     from .precision import set_precision
     from .runio import read_csv, save_weights_atomic, write_csv_atomic
     from .plots import plot_history
@@ -101,7 +113,7 @@ def main(argv=None):
     record = {"config": config, "data_root": str(Path(args.data_root).resolve()), "split": args.split,
               "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum,
               "augment": not args.no_augment, "precision": args.precision, "seed": args.seed}
-    out = prepare_run_dir(args.out, record, args.overwrite)
+    out = prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree)
     write_text_atomic(out / "config.json", json.dumps(config, indent=2))
 
     keras.utils.set_random_seed(args.seed)
@@ -117,14 +129,22 @@ def main(argv=None):
         optimizer = keras.optimizers.LossScaleOptimizer(optimizer)
     optimizer.build(model.trainable_variables)
     done = tf.Variable(0, dtype=tf.int64, name="epochs_done")
-    checkpoint = tf.train.Checkpoint(model=model, optimizer=optimizer, epochs_done=done)
+    # Where the epoch in progress stands: micro-batches done, and the sums its history row needs
+    # (losses 3, score counts 4, gradient norms and their count 2, seconds 1).
+    in_epoch = tf.Variable(0, dtype=tf.int64, name="micro_batches_done_in_epoch")
+    partial = tf.Variable(tf.zeros(10, tf.float64), name="epoch_sums")
+    checkpoint = tf.train.Checkpoint(model=model, optimizer=optimizer, epochs_done=done, in_epoch=in_epoch,
+                                     partial=partial)
     manager = tf.train.CheckpointManager(checkpoint, out / "checkpoints", max_to_keep=2)
     if manager.latest_checkpoint:
         checkpoint.restore(manager.latest_checkpoint).expect_partial()
-        print(f"resuming {out} after epoch {int(done.numpy())}")
+        where = f", step {int(in_epoch.numpy())} of epoch {int(done.numpy()) + 1}" if int(in_epoch.numpy()) else ""
+        print(f"resuming {out} after epoch {int(done.numpy())}{where}")
     history = [row for row in read_csv(out / "history.csv") if int(row["epoch"]) <= int(done.numpy())]
     accumulators = [tf.Variable(tf.zeros_like(v), trainable=False) for v in model.trainable_variables]
     writer = tf.summary.create_file_writer(str(out / "tensorboard"))
+
+    threshold = config["inference"]["score_threshold"]
 
     @tf.function(reduce_retracing=True)
     def accumulate(batch):
@@ -135,7 +155,7 @@ def main(argv=None):
         grads = tape.gradient(scaled, model.trainable_variables)
         for acc, g in zip(accumulators, grads):
             acc.assign_add(tf.cast(g, acc.dtype))
-        return loss, cls, reg
+        return tf.stack([loss, cls, reg]), score_counts(score, batch["labels"], threshold)
 
     @tf.function
     def apply():
@@ -151,44 +171,89 @@ def main(argv=None):
 
     @tf.function(reduce_retracing=True)
     def evaluate(batch):
+        """Validation sees what inference sees (BatchNorm as the config's inference.batchnorm)."""
         score, regression = model(batch, training=False)
-        return voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config)
+        losses = tf.stack(voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config))
+        return losses, score_counts(score, batch["labels"], threshold), score, regression
+
+    def validate():
+        """Losses, score statistics, boxes per frame (before the cap) and the paper protocol's
+        moderate BEV AP (R11, class-agnostic) of the detections at the config's threshold."""
+        losses, val_counts, boxes, detections = [], np.zeros(4), [], []
+        frames = iter(val_ids)
+        for batch in tf_dataset(val_source, val_ids, micro):
+            loss, count, score, regression = evaluate(batch)
+            losses.append(loss.numpy())
+            val_counts += count.numpy()
+            for s_map, r_map in zip(score.numpy(), regression.numpy()):
+                frame, kept = next(frames), {}
+                lidar, scores = detect(s_map, r_map, val_source.anchors, config, counts=kept)
+                boxes.append(kept["after_nms"])
+                detections.append(to_kitti_objects(lidar, scores, val_source.data.calib(frame),
+                                                   val_source.data.image_shape(frame)))
+        val = np.mean(losses, 0)
+        pos_score, neg_above = score_summary(val_counts)
+        truth = [val_source.data.labels(f) for f in val_ids]
+        ap = evaluate_frames(truth, detections, "paper")["r11"]["All"]["bev"][1]
+        return {"val_loss": val[0], "val_cls_loss": val[1], "val_reg_loss": val[2], "val_pos_score": pos_score,
+                "val_neg_above": neg_above, "val_boxes_per_frame": float(np.mean(boxes)), "val_bev_ap": ap}
 
     steps = math.ceil(len(ids) / micro)
+    last_save = time.perf_counter()
     for epoch in range(int(done.numpy()) + 1, epochs + 1):
         lr = learning_rate(train_cfg, epoch, epochs)
         optimizer.learning_rate.assign(lr)
         print(f"Epoch {epoch}/{epochs} (lr {lr:g}, micro-batch {micro} x {accum} accumulated)")
         bar = keras.utils.Progbar(steps, stateful_metrics=["loss", "cls", "reg"])
-        start, sums, pending, norms = time.perf_counter(), np.zeros(3), 0, []
-        for step, batch in enumerate(tf_dataset(source, ids, micro, shuffle=True, epoch=epoch), 1):
-            losses = np.array([float(v) for v in accumulate(batch)])
+        skip, saved = int(in_epoch.numpy()), partial.numpy()
+        sums, counts, norm_sum, n_norms = saved[:3].copy(), saved[3:7].copy(), saved[7], int(saved[8])
+        start, pending, since_save = time.perf_counter() - saved[9], 0, 0
+        batches = tf_dataset(source, ids, micro, shuffle=True, epoch=epoch, skip=skip * micro)
+        for step, batch in enumerate(batches, skip + 1):
+            losses, batch_counts = (t.numpy() for t in accumulate(batch))
             if not np.all(np.isfinite(losses)):
                 sys.exit(f"error: the loss became {losses[0]} at epoch {epoch}, step {step}; training stopped. "
-                         f"The last good checkpoint (after epoch {int(done.numpy())}) is kept in {out}/checkpoints.")
+                         f"The last good checkpoint ({manager.latest_checkpoint or 'none yet'}) is kept.")
             sums += losses
+            counts += batch_counts
             pending += 1
             if pending == accum or step == steps:
-                norms.append(float(apply()))
-                pending = 0
+                norm_sum, n_norms = norm_sum + float(apply()), n_norms + 1
+                pending, since_save = 0, since_save + 1
+                due = (since_save >= args.checkpoint_every if args.checkpoint_every
+                       else time.perf_counter() - last_save >= CHECKPOINT_SECONDS)
+                if due and step < steps:          # a step checkpoint: the accumulators are empty here
+                    partial.assign(np.concatenate([sums, counts, [norm_sum, n_norms, time.perf_counter() - start]]))
+                    in_epoch.assign(step)
+                    manager.save(checkpoint_number=int(optimizer.iterations.numpy()))
+                    last_save, since_save = time.perf_counter(), 0
             bar.update(step, [("loss", sums[0] / step), ("cls", sums[1] / step), ("reg", sums[2] / step)])
-        row = {"epoch": epoch, "loss": sums[0] / steps, "cls_loss": sums[1] / steps, "reg_loss": sums[2] / steps,
-               "lr": lr, "grad_norm": float(np.mean(norms))}
-        if val_ids:
-            val = np.mean([[float(v) for v in evaluate(b)] for b in tf_dataset(val_source, val_ids, micro)], 0)
-            row.update(val_loss=val[0], val_cls_loss=val[1], val_reg_loss=val[2])
-            print(f"  val_loss {val[0]:.4f}  val_cls {val[1]:.4f}  val_reg {val[2]:.4f}")
+        pos_score, neg_above = score_summary(counts)
+        row = {"epoch": epoch, "steps": int(optimizer.iterations.numpy()), "loss": sums[0] / steps,
+               "cls_loss": sums[1] / steps, "reg_loss": sums[2] / steps, "pos_score": pos_score, "neg_above": neg_above,
+               "lr": lr, "grad_norm": norm_sum / max(n_norms, 1)}
+        print(f"  positives' mean score {pos_score:.3f}, negatives above {threshold:g}: {100 * neg_above:.3f}%")
+        if val_ids and (epoch % args.val_every == 0 or epoch == epochs):
+            row.update(validate())
+            print(f"  val_loss {row['val_loss']:.4f}  val_cls {row['val_cls_loss']:.4f}  val_reg {row['val_reg_loss']:.4f}"
+                  f"  val positives' mean score {row['val_pos_score']:.3f}, negatives above {threshold:g}: "
+                  f"{100 * row['val_neg_above']:.3f}%, boxes per frame {row['val_boxes_per_frame']:.1f} (before the cap),"
+                  f" moderate BEV AP {row['val_bev_ap']:.2f}")
         row["seconds"] = round(time.perf_counter() - start, 1)
         history.append(row)
         with writer.as_default():
-            for key in ("loss", "cls_loss", "reg_loss", "val_loss", "grad_norm"):
+            for key in ("loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_boxes_per_frame",
+                        "val_bev_ap", "grad_norm"):
                 if key in row:
                     tf.summary.scalar(key, row[key], step=epoch)
         save_weights_atomic(model, out / "voxelnet.weights.h5")
         write_csv_atomic(out / "history.csv", history, HISTORY_FIELDS)
         plot_history(history, out / "loss.png")
         done.assign(epoch)
-        manager.save(checkpoint_number=epoch)
+        in_epoch.assign(0)
+        partial.assign(tf.zeros_like(partial))
+        manager.save(checkpoint_number=int(optimizer.iterations.numpy()))
+        last_save = time.perf_counter()
     print(f"weights: {out / 'voxelnet.weights.h5'}")
 
 
