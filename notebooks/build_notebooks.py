@@ -12,34 +12,42 @@ BRANCH = "main"
 BADGES = re.compile(r"<!-- colab-badges -->.*?<!-- /colab-badges -->", re.S)
 
 SETUP = f'''# Colab set-up: clone, install what Colab lacks (never Colab's own TensorFlow and torch), mount Drive.
+REPO_URL = "{REPO_URL}"  # @param {{type:"string"}}
 import os, subprocess, sys
 IN_COLAB = "google.colab" in sys.modules
 if IN_COLAB:
+    if "/OWNER/" in REPO_URL:
+        raise SystemExit("Set REPO_URL at the top of this cell to your fork of the repository, then run the cell again.")
     if os.environ.get("MOUNT_DRIVE", "1") == "1":
         from google.colab import drive
         drive.mount("/content/drive")
-    if not os.path.isdir("/content/repo"):
-        subprocess.run(["git", "clone", "{REPO_URL}", "/content/repo"], check=True)
-    os.chdir("/content/repo")
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "fastai", "opencv-python-headless"], check=True)
+    CLONE = os.environ.get("COLAB_CLONE", "/content/repo")
+    if not os.path.isdir(CLONE) and subprocess.run(["git", "clone", "-q", REPO_URL, CLONE]).returncode:
+        raise SystemExit(f"git could not clone {{REPO_URL}}: set REPO_URL to your fork's address (public, or with a token).")
+    os.chdir(CLONE)
 else:
     os.chdir(os.environ.get("REPO_ROOT", os.path.abspath("..")))
 sys.path.insert(0, os.getcwd())
+from notebooks import colab
+if IN_COLAB:
+    colab.install()       # requirements.txt's pins for what is missing; a table of the versions found
 print("working in", os.getcwd())'''
 
 PARAMS = '''# Parameters. SMOKE=1 runs every step on synthetic data with tiny epochs (the test suite does).
 import os
 SMOKE = os.environ.get("SMOKE") == "1"
-DRIVE = "/content/drive/MyDrive/fusion" if "google.colab" in __import__("sys").modules else "runs_nb"
+DRIVE = "/content/drive/MyDrive/fusion" if IN_COLAB else "runs_nb"
 WORK = os.environ.get("NOTEBOOK_WORK", DRIVE)          # runs live here: on Drive they survive a disconnect
-DATA_ROOT = os.path.join(WORK, "synth") if SMOKE else os.environ.get("KITTI_ROOT", "/content/drive/MyDrive/kitti")
+KITTI_ON_DRIVE = os.environ.get("KITTI_ROOT", "/content/drive/MyDrive/kitti")
+if SMOKE:
+    DATA_ROOT = os.path.join(WORK, "synth")
+elif IN_COLAB:   # read every epoch: from the VM's disk, copied (or unzipped) from Drive once per VM
+    DATA_ROOT = str(colab.local_copy(KITTI_ON_DRIVE, "/content/kitti"))
+else:
+    DATA_ROOT = KITTI_ON_DRIVE
 SPLIT_TRAIN, SPLIT_VAL = ("train", "val")
 os.makedirs(WORK, exist_ok=True)
-def sh(*args):
-    """Run a step; its output streams here; a failure stops the notebook."""
-    import subprocess, sys
-    print("$", " ".join(map(str, args)))
-    subprocess.run([sys.executable, *map(str, args)], check=True)'''
+sh = lambda *args: colab.run(args)      # a step: output streams here; a failure stops with its last lines'''
 
 NOTEBOOKS = {
     "01_prepare_data.ipynb": [
@@ -59,12 +67,12 @@ from IPython.display import Image, display
 display(Image(os.path.join(WORK, "crops", "class_counts.png")))''',
     ],
     "02_train_voxelnet.ipynb": [
-        "# 2. Train VoxelNet\nThe paper's schedule (SGD 0.01 for 30 epochs, 0.001 for 5, effective batch 16). Rerun the cell after a disconnect: it resumes.",
+        "# 2. Train VoxelNet\nThe paper's schedule (SGD 0.01 for 30 epochs, 0.001 for 5, effective batch 16), in micro-batches of one frame: BatchNorm statistics and eq. 1.8's N_pos, N_neg are then per frame, as at inference. One frame at the paper grid fits every Colab GPU; if yours still runs out of memory, use `--precision fp16` (or bf16) rather than a smaller batch. Rerun the cell after a disconnect: it resumes.",
         SETUP, PARAMS,
         '''config, epochs, precision = ("small", 1, "fp32") if SMOKE else ("paper", 35, "fp16")
 sh("-m", "voxelnet_keras.train", "--config", config, "--data-root", DATA_ROOT, "--split", SPLIT_TRAIN,
    "--val-split", SPLIT_VAL, "--out", os.path.join(WORK, "voxelnet"), "--epochs", epochs, "--precision", precision,
-   *(["--batch-size", 2] if SMOKE else ["--accum-steps", 4]))''',
+   *(["--batch-size", 2] if SMOKE else []))    # default: 16 micro-batches of one frame''',
         '''from IPython.display import Image, display
 display(Image(os.path.join(WORK, "voxelnet", "loss.png")))''',
     ],
