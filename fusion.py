@@ -49,6 +49,8 @@ def parse_args(argv=None):
     p.add_argument("--out", default="outputs")
     p.add_argument("--score-threshold", type=float)
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                   help="where the classifier runs: auto picks CUDA when torch sees a GPU")
     p.add_argument("--darken", type=float, default=1.0, metavar="GAMMA",
                    help="darken the camera image (pixel^GAMMA) before classification; 1 = unchanged")
     p.add_argument("--eval", action="store_true", help="with --split: score the fused results (OUT/eval.json)")
@@ -73,7 +75,7 @@ def darken(image, gamma):
 class Fusion:
     """The two trained networks and the projection between them."""
 
-    def __init__(self, voxelnet_weights, classifier_weights, config=None, precision="fp32"):
+    def __init__(self, voxelnet_weights, classifier_weights, config=None, precision="fp32", device="auto"):
         from voxelnet_keras.config import load_config
         voxelnet_weights, classifier_weights = Path(voxelnet_weights), Path(classifier_weights)
         if not voxelnet_weights.is_file():
@@ -93,7 +95,7 @@ class Fusion:
         from resnet_fastai import Classifier
         try:
             self.detector = Detector(self.config, voxelnet_weights, precision)
-            self.classifier = Classifier.load(classifier_file, precision=precision)
+            self.classifier = Classifier.load(classifier_file, device=device, precision=precision)
         except (FileNotFoundError, ValueError) as err:
             raise UserError(str(err)) from None
 
@@ -318,7 +320,7 @@ def main(argv=None):
         ids = data.ids(args.split) if args.split else [args.frame]
         if ids:
             data.path("velodyne", ids[0], ".bin")     # a missing frame is reported before the models load
-        fusion = Fusion(args.voxelnet_weights, args.classifier_weights, args.voxelnet_config, args.precision)
+        fusion = Fusion(args.voxelnet_weights, args.classifier_weights, args.voxelnet_config, args.precision, args.device)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         if args.low_light_study:

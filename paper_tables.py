@@ -69,12 +69,12 @@ def classifier_tables(run):
         metrics["stage2"]["inference_ms_per_image"]
 
 
-def fused_ap(voxelnet_run, classifier_run, data, ids, out):
+def fused_ap(voxelnet_run, classifier_run, data, ids, out, device="auto"):
     """Fuse the split (unless done) and score it: official per class and paper protocol."""
     from fusion import Fusion, evaluate_split, to_objects
     fused = out / "fused_results"
     if not all((fused / f"{i}.txt").is_file() for i in ids):
-        fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run)
+        fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, device=device)
         for frame in ids:
             detections, _, _ = fusion.run(data, frame)
             kitti.write_labels(fused / f"{frame}.txt", to_objects(detections))
@@ -117,6 +117,8 @@ def main(argv=None):
     p.add_argument("--data-root", required=True)
     p.add_argument("--split", required=True)
     p.add_argument("--out", required=True)
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                   help="where the classifier runs: auto picks CUDA when torch sees a GPU")
     args = p.parse_args(argv)
     voxelnet_run, classifier_run, out = Path(args.voxelnet_run), Path(args.classifier_run), Path(args.out)
     try:
@@ -136,7 +138,7 @@ def main(argv=None):
               "table_3_2": {"paper": PAPER["table_3_2"], "ours": stage1},
               "table_3_3": {"paper": PAPER["table_3_3"], "ours": stage2},
               "table_3_4": {"paper": PAPER["table_3_4"], "ours": per_class},
-              "fused": fused_ap(voxelnet_run, classifier_run, data, ids, out),
+              "fused": fused_ap(voxelnet_run, classifier_run, data, ids, out, args.device),
               "classifier_inference_ms": {"paper": 32, "ours": cnn_ms}}
     about = (f"Ours: data root `{data.root}`, split `{args.split}` ({len(ids)} frames); VoxelNet run "
              f"`{voxelnet_run}`, classifier run `{classifier_run}`; made on {platform.processor() or platform.machine()} "

@@ -5,6 +5,16 @@ from pathlib import Path
 import numpy as np
 
 
+def pick_device(name="auto"):
+    """"auto": CUDA where torch sees a GPU, else the CPU; "cuda" without one is an error."""
+    import torch
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: torch sees no CUDA GPU here (use --device cpu or auto)")
+    return name
+
+
 class Classifier:
     """`Classifier.load(run_or_weights)`; `.predict(images)` -> (class names, probabilities)."""
 
@@ -18,9 +28,9 @@ class Classifier:
         self.item, self.batch = validation_pipelines(presize, size)
 
     @classmethod
-    def load(cls, path, device="cpu", precision="fp32"):
-        """`path`: a run folder, or its classifier.pth (classifier.json beside it); `precision`
-        bf16 or fp16 runs the network under autocast."""
+    def load(cls, path, device="auto", precision="fp32"):
+        """`path`: a run folder, or its classifier.pth (classifier.json beside it); `device` cpu,
+        cuda or auto (see pick_device); `precision` bf16 or fp16 runs the network under autocast."""
         import torch
         from fastai.vision.all import create_vision_model
         from .recipe import ARCHS
@@ -31,6 +41,7 @@ class Classifier:
             raise FileNotFoundError(f"classifier weights {weights} (with classifier.json beside it) not found; "
                                     "train them with `python -m resnet_fastai.train --crops CROPS --out RUN`")
         meta = json.loads(meta_path.read_text())
+        device = pick_device(device)
         model = create_vision_model(ARCHS[meta["arch"]], len(meta["classes"]), pretrained=False)
         try:
             state = torch.load(weights, map_location=device, weights_only=True)
@@ -49,12 +60,13 @@ class Classifier:
         """(N, classes) softmax probabilities of RGB uint8 arrays of any size, in batches."""
         import torch
         out = []
-        device = next(self.model.parameters()).device.type
+        device = next(self.model.parameters()).device
         dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(self.precision)
-        with torch.inference_mode(), torch.autocast(device, dtype=dtype or torch.bfloat16, enabled=dtype is not None):
+        with torch.inference_mode(), torch.autocast(device.type, dtype=dtype or torch.bfloat16, enabled=dtype is not None):
             for start in range(0, len(images), self.batch_size):
-                x = self.preprocess(images[start:start + self.batch_size]).contiguous(memory_format=torch.channels_last)
-                out.append(torch.softmax(self.model(x).float(), -1).numpy())
+                x = self.preprocess(images[start:start + self.batch_size])
+                x = x.to(device).contiguous(memory_format=torch.channels_last)
+                out.append(torch.softmax(self.model(x).float(), -1).cpu().numpy())
         return np.concatenate(out) if out else np.zeros((0, len(self.classes)))
 
     def predict(self, images):

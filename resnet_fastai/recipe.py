@@ -23,14 +23,16 @@ def class_images(folder):
     return get_image_files(folder).filter(lambda p: p.parent != folder)
 
 
-def dataloaders(folder, bs=32, seed=42, presize=PRESIZE, size=SIZE, valid_pct=0.2, num_workers=0):
-    """ImageNet-style folder (one subfolder per class) -> DataLoaders, 20% seeded validation."""
+def dataloaders(folder, bs=32, seed=42, presize=PRESIZE, size=SIZE, valid_pct=0.2, num_workers=None):
+    """ImageNet-style folder (one subfolder per class) -> DataLoaders, 20% seeded validation;
+    `num_workers` None is fastai's default (one worker per CPU core)."""
     from pathlib import Path
     folder = Path(folder)
     block = DataBlock(blocks=(ImageBlock, CategoryBlock), get_items=class_images,
                       splitter=RandomSplitter(valid_pct=valid_pct, seed=seed), get_y=parent_label,
                       item_tfms=item_tfms(presize), batch_tfms=batch_tfms(size))
-    return block.dataloaders(folder, bs=bs, num_workers=num_workers)
+    workers = {} if num_workers is None else {"num_workers": num_workers}
+    return block.dataloaders(folder, bs=bs, **workers)
 
 
 def validation_pipelines(presize=PRESIZE, size=SIZE):

@@ -44,6 +44,9 @@ def parse_args(argv=None):
     p.add_argument("--stage2-lr", default=PAPER_STAGE2_LR)
     p.add_argument("--bs", type=int, default=32)
     p.add_argument("--seed", type=int, default=42)
+    p.add_argument("--reproducible", action="store_true",
+                   help="deterministic cuDNN (fastai's set_seed(reproducible=True)); slower on a GPU")
+    p.add_argument("--workers", type=int, help="DataLoader worker processes (default: fastai's, one per CPU core)")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
     p.add_argument("--presize", type=int, default=460, help="item resize (paper: 460)")
     p.add_argument("--size", type=int, default=224, help="final crop after augmentation (paper: 224)")
@@ -222,8 +225,8 @@ def main(argv=None):
     from .recipe import dataloaders
     out = Path(args.out)
     prepare_out(out, args)
-    set_seed(args.seed, reproducible=True)
-    dls = dataloaders(crops, bs=args.bs, seed=args.seed, presize=args.presize, size=args.size)
+    set_seed(args.seed, reproducible=args.reproducible)
+    dls = dataloaders(crops, bs=args.bs, seed=args.seed, presize=args.presize, size=args.size, num_workers=args.workers)
     learn = build_learner(args, dls)
     set_precision(learn, args.precision)
     checkpoint = EpochCheckpoint(out)

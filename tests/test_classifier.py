@@ -62,7 +62,7 @@ def test_metrics_against_hand_computation():
 def test_dataloaders_carry_exactly_the_presizing_transforms(digits_folder):
     from fastai.vision.all import AffineCoordTfm, Normalize, Resize, imagenet_stats
     from resnet_fastai.recipe import dataloaders
-    dls = dataloaders(digits_folder, bs=8)
+    dls = dataloaders(digits_folder, bs=8, num_workers=0)
     resize = [t for t in dls.train.after_item.fs if isinstance(t, Resize)]
     assert len(resize) == 1 and resize[0].size == (460, 460)
     affine = [t for t in dls.train.after_batch.fs if isinstance(t, AffineCoordTfm)]
@@ -128,7 +128,7 @@ def test_loaded_classifier_predicts_like_the_learner(trained_run, digits_folder)
     from resnet_fastai.recipe import dataloaders
     from fastai.vision.all import create_vision_model
     from resnet_fastai.recipe import ARCHS
-    dls = dataloaders(digits_folder, bs=8, presize=48, size=32)
+    dls = dataloaders(digits_folder, bs=8, presize=48, size=32, num_workers=0)
     model = create_vision_model(ARCHS["resnet18"], 5, pretrained=False)
     model.load_state_dict(torch.load(trained_run / "classifier.pth", weights_only=True))
     model.eval()
