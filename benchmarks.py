@@ -53,6 +53,13 @@ def render(paths):
         elif r["command"] == "resnet_fastai.bench":
             lines += [f"- {r['arch']}, batch {r['batch_size']}, {r['precision']}: **{r['ms_per_image']:.1f} ms per crop** "
                       f"(paper: {PAPER['cnn_ms']} ms)", ""]
+        elif r["command"] == "gpu_check":
+            v, c = r["voxelnet"], r["classifier"]
+            memory = lambda part: "-" if part["peak_memory_mb"] is None else f"{part['peak_memory_mb']:.0f} MB"
+            lines += [f"- VoxelNet `{v['config']}` on {v['device']}, {v['precision']} (compute {v['compute_dtype']}): "
+                      f"**{v['ms_per_step']:.0f} ms per training step** (batch 1), peak memory {memory(v)}",
+                      f"- classifier {c['arch']} at {c['size']} px on {c['device']}, {c['precision']}: two epochs with "
+                      f"lr_find in {c['seconds_two_epochs_with_lr_find']:.0f} s, peak memory {memory(c)}", ""]
         elif r["command"] == "fusion":
             lines += ["| stage | ms |", "| --- | ---: |"] + [f"| {k} | {v:.1f} |" for k, v in r["ms"].items()] + [""]
     return "\n".join(lines) + "\n"
