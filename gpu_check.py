@@ -27,11 +27,10 @@ def voxelnet_part(root, work, sizes, precision):
     import keras
     from voxelnet_keras.backend import tf
     from voxelnet_keras import train
+    from voxelnet_keras.precision import resolve_precision
     from voxelnet_keras.runio import read_csv
     gpus = tf.config.list_physical_devices("GPU")
-    if precision is None:
-        capability = tf.config.experimental.get_device_details(gpus[0]).get("compute_capability", (0, 0)) if gpus else None
-        precision = "fp32" if not gpus else ("bf16" if capability >= (8, 0) else "fp16")
+    precision = resolve_precision(precision or "auto")
     split = work / "steps.txt"
     ids = (root / "ImageSets" / "train.txt").read_text().split()
     split.write_text("\n".join((ids * sizes["steps"])[:sizes["steps"]]) + "\n")

@@ -69,7 +69,7 @@ display(Image(os.path.join(WORK, "crops", "class_counts.png")))''',
     "02_train_voxelnet.ipynb": [
         "# 2. Train VoxelNet\nThe paper's schedule (SGD 0.01 for 30 epochs, 0.001 for 5, effective batch 16), in micro-batches of one frame: BatchNorm statistics and eq. 1.8's N_pos, N_neg are then per frame, as at inference. One frame at the paper grid fits every Colab GPU; if yours still runs out of memory, use `--precision fp16` (or bf16) rather than a smaller batch. Rerun the cell after a disconnect: it resumes.",
         SETUP, PARAMS,
-        '''config, epochs, precision = ("small", 1, "fp32") if SMOKE else ("paper", 35, "fp16")
+        '''config, epochs, precision = ("small", 1, "fp32") if SMOKE else ("paper", 35, "auto")   # auto: bf16 or fp16 by GPU
 sh("-m", "voxelnet_keras.train", "--config", config, "--data-root", DATA_ROOT, "--split", SPLIT_TRAIN,
    "--val-split", SPLIT_VAL, "--out", os.path.join(WORK, "voxelnet"), "--epochs", epochs, "--precision", precision,
    *(["--batch-size", 2] if SMOKE else []))    # default: 16 micro-batches of one frame''',

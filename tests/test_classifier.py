@@ -186,3 +186,17 @@ def test_other_settings_in_same_out_are_refused(trained_run, digits_folder):
     proc = subprocess.run([sys.executable, "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out",
                            str(trained_run), "--arch", "resnet34"], cwd=REPO, capture_output=True, text=True)
     assert proc.returncode != 0 and "--overwrite" in proc.stderr
+
+
+def test_device_is_cuda_only_where_torch_sees_a_gpu(trained_run):
+    import torch
+    from resnet_fastai import Classifier
+    from resnet_fastai.inference import pick_device
+    expected = "cuda" if torch.cuda.is_available() else "cpu"
+    assert pick_device("auto") == expected and pick_device("cpu") == "cpu"
+    clf = Classifier.load(trained_run)                      # automatic choice
+    assert next(clf.model.parameters()).device.type == expected
+    assert Classifier.load(trained_run, device="cpu").predict([np.zeros((40, 30, 3), np.uint8)])[1].shape == (1, 5)
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="torch sees no CUDA GPU"):
+            pick_device("cuda")

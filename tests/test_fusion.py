@@ -83,7 +83,7 @@ def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sampl
     proc = fusion_cli("--frame", "000001", "--data-root", sample_root, "--voxelnet-weights",
                       small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier / "classifier.pth",
                       "--out", tmp_path, "--score-threshold", "0.05", "--repeat", "2", "--timing-json",
-                      tmp_path / "timing.json")
+                      tmp_path / "timing.json", "--device", "cpu")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "frame 000001" in proc.stdout and "ms:" in proc.stdout
     for name in ("000001.txt", "000001.png", "000001_bev.png", "000001.json"):
@@ -109,6 +109,7 @@ def weights(small_run, sample_classifier):
     ("corrupt velodyne", "000001.bin"),
     ("corrupt calibration", "000001.txt"),
     ("corrupt image", "000001.png"),
+    ("cuda without a GPU", "--device cuda"),
 ])
 def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tmp_path):
     root = tmp_path / "kitti"
@@ -130,6 +131,8 @@ def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tm
         (root / "training/calib/000001.txt").write_text("P2: 1 2 3\n")
     elif case == "corrupt image":
         (root / "training/image_2/000001.png").write_bytes(b"garbage")
+    elif case == "cuda without a GPU":
+        args += ["--device", "cuda"]
     proc = fusion_cli(*args)
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = proc.stderr.strip().splitlines()

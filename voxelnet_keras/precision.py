@@ -1,9 +1,25 @@
-"""--precision fp32|bf16|fp16 -> a Keras dtype policy (float32 variables, low-precision math)."""
-from .backend import tf  # noqa: F401  (quiet TensorFlow start)
+"""--precision fp32|bf16|fp16|auto -> a Keras dtype policy (float32 variables, low-precision math)."""
+from .backend import tf
 import keras
 
 POLICIES = {"fp32": "float32", "bf16": "mixed_bfloat16", "fp16": "mixed_float16"}
+CHOICES = [*POLICIES, "auto"]
+
+
+def resolve_precision(name):
+    """"auto": bf16 on a GPU that has it (compute capability 8.0 and up), fp16 with loss scaling
+    on older GPUs (T4, V100), fp32 on a CPU."""
+    if name != "auto":
+        return name
+    gpus = tf.config.list_physical_devices("GPU")
+    if not gpus:
+        return "fp32"
+    capability = tf.config.experimental.get_device_details(gpus[0]).get("compute_capability") or (0, 0)
+    return "bf16" if tuple(capability) >= (8, 0) else "fp16"
 
 
 def set_precision(name):
+    """Set the global policy; returns the precision used (`auto` resolved)."""
+    name = resolve_precision(name)
     keras.mixed_precision.set_dtype_policy(POLICIES[name])
+    return name

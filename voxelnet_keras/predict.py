@@ -87,7 +87,8 @@ def main(argv=None):
     p.add_argument("--split", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--score-threshold", type=float)
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="fp32",
+                   help="auto: bf16 on GPUs that have it, fp16 on older ones, fp32 on a CPU")
     args = p.parse_args(argv)
     import kitti
     from .config import load_config

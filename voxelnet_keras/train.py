@@ -44,7 +44,8 @@ def parse_args(argv=None):
                    help="also checkpoint every N optimizer steps inside an epoch (default 0: every 15 minutes of "
                         "training); rerunning the command resumes from the last one, mid-epoch")
     p.add_argument("--no-augment", action="store_true")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="fp32",
+                   help="auto: bf16 on GPUs that have it, fp16 with loss scaling on older ones, fp32 on a CPU")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with another config")
     return p.parse_args(argv)
@@ -107,17 +108,17 @@ def main(argv=None):
     from .plots import plot_history
 
     config = load_config(args.config)
+    precision = set_precision(args.precision)
     train_cfg = dict(config["train"])
     epochs = args.epochs or train_cfg["epochs"]
     micro, accum = batch_plan(train_cfg, args.batch_size, args.accum_steps)
     record = {"config": config, "data_root": str(Path(args.data_root).resolve()), "split": args.split,
               "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum,
-              "augment": not args.no_augment, "precision": args.precision, "seed": args.seed}
+              "augment": not args.no_augment, "precision": precision, "seed": args.seed}
     out = prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree)
     write_text_atomic(out / "config.json", json.dumps(config, indent=2))
 
     keras.utils.set_random_seed(args.seed)
-    set_precision(args.precision)
     source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
     ids = source.data.ids(args.split)
     val_source = FrameSource(args.data_root, config) if args.val_split else None
@@ -125,7 +126,7 @@ def main(argv=None):
 
     model = build_model(config, batch_size=micro)
     optimizer = make_optimizer(keras, train_cfg)
-    if args.precision == "fp16":
+    if precision == "fp16":
         optimizer = keras.optimizers.LossScaleOptimizer(optimizer)
     optimizer.build(model.trainable_variables)
     done = tf.Variable(0, dtype=tf.int64, name="epochs_done")
@@ -161,7 +162,7 @@ def main(argv=None):
     def apply():
         """One optimizer step on the accumulated gradients; returns their global norm before clipping."""
         grads = list(accumulators)
-        if args.precision == "fp16":
+        if precision == "fp16":
             grads = [g / optimizer.dynamic_scale for g in grads]
         norm = tf.linalg.global_norm(grads)
         optimizer.apply(list(accumulators), model.trainable_variables)
