@@ -1,5 +1,6 @@
 """VoxelNet's numpy side: voxels, anchors, targets, residuals, augmentation, NMS."""
-import warnings
+import json
+import re
 
 import numpy as np
 import pytest
@@ -208,3 +209,15 @@ def test_tied_best_anchors_of_an_ignored_class_are_ignored_not_negative():
     assert iou.max() < 0.35 and tied.sum() > 1
     assert np.all(labels[tied] == IGNORE)
     assert not np.any(labels == POSITIVE)
+
+
+def test_a_misspelt_config_key_is_an_error_naming_the_nearest(tmp_path):
+    from voxelnet_keras.config import load_config
+    for override, needle in (({"train": {"lr_drop": 3}}, "'train.lr_drop'; did you mean 'train.lr_drop_epoch'"),
+                             ({"trian": {}}, "'trian'; did you mean 'train'")):
+        path = tmp_path / "typo.json"
+        path.write_text(json.dumps({"base": "small", **override}))
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            load_config(path)
+    for name in ("paper", "small", "demo"):                  # the built-in ones are all valid
+        assert load_config(name)["train"]["optimizer"] in ("sgd", "adam")

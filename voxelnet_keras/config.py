@@ -1,4 +1,5 @@
 """Configs are data: JSON files in configs/ (or any path), optionally based on another."""
+import difflib
 import json
 from pathlib import Path
 
@@ -7,10 +8,17 @@ import numpy as np
 CONFIG_DIR = Path(__file__).parent / "configs"
 
 
-def _merge(base, override):
+def _merge(base, override, where, prefix=""):
+    """`override` on top of `base`; a key the base does not have is a mistake (a misspelt key
+    would otherwise be ignored), named with the nearest valid one."""
     merged = dict(base)
     for key, value in override.items():
-        merged[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+        if key not in base:
+            near = difflib.get_close_matches(key, list(base), n=1)
+            hint = f"; did you mean '{prefix}{near[0]}'?" if near else f"; valid here: {', '.join(base)}"
+            raise ValueError(f"{where}: unknown config key '{prefix}{key}'{hint}")
+        nested = isinstance(value, dict) and isinstance(base[key], dict)
+        merged[key] = _merge(base[key], value, where, f"{prefix}{key}.") if nested else value
     return merged
 
 
@@ -24,7 +32,7 @@ def load_config(name_or_path):
         raise FileNotFoundError(f"no VoxelNet config {name_or_path!r} (built-in: {known}; or a path to a .json)")
     config = json.loads(path.read_text())
     if "base" in config:
-        config = _merge(load_config(config.pop("base")), config)
+        config = _merge(load_config(config.pop("base")), config, path)
     return config
 
 
