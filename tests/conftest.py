@@ -11,8 +11,13 @@ SAMPLE = Path(os.environ.get("KITTI_SAMPLE", REPO.parent / "shared" / "kitti_sam
 
 @pytest.fixture(scope="session")
 def sample_root():
+    """The six real KITTI frames. Without them a test that needs them is skipped (set KITTI_SAMPLE
+    to their folder); under CI=true their absence fails the run instead."""
     if not (SAMPLE / "training").is_dir():
-        pytest.fail(f"the real KITTI sample frames are expected at {SAMPLE} (set KITTI_SAMPLE)")
+        message = f"the six real KITTI sample frames are not at {SAMPLE}: set KITTI_SAMPLE to their folder"
+        if os.environ.get("CI") == "true":
+            pytest.fail(message)
+        pytest.skip(message)
     return SAMPLE
 
 

@@ -7,7 +7,9 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 import kitti
 
-SAMPLE = Path(__file__).resolve().parents[1].parent / "shared" / "kitti_sample" / "training"
+from conftest import SAMPLE as SAMPLE_ROOT
+
+SAMPLE = SAMPLE_ROOT / "training"
 CALIB = (SAMPLE / "calib" / "000001.txt").read_bytes() if SAMPLE.is_dir() else b"P2: 1\n"
 LABEL = (SAMPLE / "label_2" / "000001.txt").read_bytes() if SAMPLE.is_dir() else b"Car 0 0 0\n"
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

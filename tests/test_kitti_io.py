@@ -133,3 +133,22 @@ def test_calibration_singular_transform(sample_root, tmp_path):
     path.write_text("\n".join(lines))
     with pytest.raises(kitti.KittiFormatError, match="not an invertible"):
         kitti.Calibration.from_file(path)
+
+
+def test_tests_skip_without_the_sample_frames_except_in_ci(tmp_path):
+    """Someone who cloned the repository without ../shared/kitti_sample gets skips naming
+    KITTI_SAMPLE; CI (CI=true) gets a failure, so the frames cannot silently go missing there."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[1]
+    (tmp_path / "conftest.py").write_text((repo / "tests" / "conftest.py").read_text())
+    (tmp_path / "test_needs_frames.py").write_text("def test_frames(sample_root):\n    assert sample_root\n")
+    for ci, expected in (("false", "1 skipped"), ("true", "1 error")):
+        env = dict(os.environ, KITTI_SAMPLE=str(tmp_path / "nowhere"), CI=ci)
+        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider", "."],
+                              cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+        assert expected in proc.stdout, proc.stdout[-1500:]
+        if ci == "false":
+            assert "KITTI_SAMPLE" in proc.stdout
