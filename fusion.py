@@ -9,7 +9,6 @@ each box is projected through the KITTI calibration into image_2, and the ResNet
 
 Exit status 2 with one line on stderr for bad input (missing weights, data root, frame, file).
 """
-import argparse
 import json
 import os
 import sys
@@ -23,6 +22,7 @@ warnings.filterwarnings("ignore", category=FutureWarning)      # torch.jit notic
 import numpy as np
 
 import kitti
+from kitti.cli import command_parser
 from kitti.io import write_text_atomic
 from resnet_fastai.crops import crop_box
 
@@ -39,16 +39,22 @@ class UserError(Exception):
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = command_parser("python fusion.py",
+                       "Late fusion of LiDAR and camera on KITTI: VoxelNet finds class-agnostic 3D boxes in the "
+                       "Velodyne cloud, each box is projected into image_2 through the calibration, and the "
+                       "ResNet classifier names its crop. Writes the KITTI results, two pictures and a JSON "
+                       "per frame.",
+                       "python fusion.py --frame 000123        (or: python fusion.py --demo --frame 000123)")
     p.add_argument("--frame", help="six-digit KITTI frame id, e.g. 000123")
     p.add_argument("--split", help="run every frame of ImageSets/<split>.txt (or a file of ids)")
-    p.add_argument("--data-root", default="data/kitti")
-    p.add_argument("--voxelnet-weights", default=str(DEFAULT_VOXELNET))
+    p.add_argument("--data-root", default="data/kitti", help="KITTI root holding training/ and ImageSets/")
+    p.add_argument("--voxelnet-weights", default=str(DEFAULT_VOXELNET), help="VoxelNet .weights.h5")
     p.add_argument("--voxelnet-config", help="config name or path (default: config.json beside the weights, else paper)")
-    p.add_argument("--classifier-weights", default=str(DEFAULT_CLASSIFIER))
-    p.add_argument("--out", default="outputs")
-    p.add_argument("--score-threshold", type=float)
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
+    p.add_argument("--classifier-weights", default=str(DEFAULT_CLASSIFIER),
+                   help="classifier.pth (classifier.json beside it) or its run folder")
+    p.add_argument("--out", default="outputs", help="folder for the results, pictures and JSON")
+    p.add_argument("--score-threshold", type=float, help="VoxelNet score threshold (default: the config's)")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32", help="compute precision of both networks")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                    help="where the classifier runs: auto picks CUDA when torch sees a GPU")
     p.add_argument("--darken", type=float, default=1.0, metavar="GAMMA",
@@ -60,8 +66,10 @@ def parse_args(argv=None):
     p.add_argument("--timing-json", help="write median ms per stage (after warm-up) here")
     p.add_argument("--benchmarks-md", action="store_true", help="with --timing-json: add the figures to BENCHMARKS.md")
     args = p.parse_args(argv)
-    if not args.frame and not args.split:
-        p.error("give --frame ID or --split NAME")
+    if bool(args.frame) == bool(args.split):
+        p.error("give either --frame ID or --split NAME")
+    if (args.eval or args.low_light_study) and not args.split:
+        p.error("--eval and --low-light-study score a split: give --split NAME")
     return args
 
 

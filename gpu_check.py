@@ -16,6 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from kitti.cli import command_parser
+
 REPO = Path(__file__).resolve().parent
 SIZES = {"full": {"frames": 24, "config": "paper", "steps": 20, "arch": "resnet101", "size": 224, "presize": 460,
                   "per_class": 40, "bs": 16},
@@ -66,8 +68,10 @@ PARTS = {"voxelnet": voxelnet_part, "classifier": classifier_part}
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python gpu_check.py", description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = command_parser("python gpu_check.py",
+                       "The GPU check: a short VoxelNet training at the paper grid and one classifier run at "
+                       "224 px, each in its own process, printing time per step, peak memory and precision.",
+                       "python gpu_check.py --json gpu_check.json --benchmarks-md")
     p.add_argument("--json", required=True, help="write the figures here")
     p.add_argument("--tiny", action="store_true", help="small sizes (a CPU test of the script itself)")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], help="default: the best the device has")

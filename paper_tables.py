@@ -7,7 +7,6 @@ DIR/tables.md and DIR/tables.json: Table 3.1 (VoxelNet AP, paper protocol, and i
 Tables 3.2 and 3.3 (classifier after stage 1 and 2), Table 3.4 (per-class accuracy), each as
 {"paper": ..., "ours": ...}, the fused AP, and the run's figures copied beside.
 """
-import argparse
 import json
 import os
 import platform
@@ -21,6 +20,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 import numpy as np
 
 import kitti
+from kitti.cli import command_parser
 from kitti.eval import format_class_recall
 from kitti.io import write_text_atomic
 
@@ -111,12 +111,16 @@ def render(tables, about):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--voxelnet-run", required=True)
-    p.add_argument("--classifier-run", required=True)
-    p.add_argument("--data-root", required=True)
-    p.add_argument("--split", required=True)
-    p.add_argument("--out", required=True)
+    p = command_parser("python paper_tables.py",
+                       "Rerun the paper's Tables 3.1-3.4 (and the fused system's AP) from a VoxelNet run and a "
+                       "classifier run, writing OUT/tables.md and OUT/tables.json beside the paper's figures.",
+                       "python paper_tables.py --voxelnet-run runs/voxelnet --classifier-run runs/classifier "
+                       "--data-root data/kitti --split val --out tables")
+    p.add_argument("--voxelnet-run", required=True, help="a voxelnet_keras.train --out folder")
+    p.add_argument("--classifier-run", required=True, help="a resnet_fastai.train --out folder")
+    p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
+    p.add_argument("--split", required=True, help="ImageSets name or a file of frame ids (paper: val)")
+    p.add_argument("--out", required=True, help="folder for tables.md, tables.json and the cached predictions")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                    help="where the classifier runs: auto picks CUDA when torch sees a GPU")
     args = p.parse_args(argv)

@@ -12,7 +12,6 @@ score thresholds sampled along recall give the precision curve, interpolated (th
 precision at any higher recall), averaged at 11 recall points (R11: 0, 0.1, ..., 1) or at 40
 (R40: 1/40, ..., 1). Everything is vectorised over frames and thresholds at once.
 """
-import argparse
 import json
 import sys
 import time
@@ -425,11 +424,18 @@ def plot_curves(curves, path):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description="Evaluate KITTI result files against labels.")
+    from .cli import command_parser
+    p = command_parser("python -m kitti.eval",
+                       "Evaluate a folder of KITTI result files against the labels: AP (R11 and R40) of the "
+                       "official protocol (2D, AOS, BEV, 3D) or of the paper's (class-agnostic BEV, Table 3.1).",
+                       "python -m kitti.eval --gt-dir data/kitti/training/label_2 --det-dir results/voxelnet "
+                       "--split val --protocol paper --json results/voxelnet/eval.json")
     p.add_argument("--gt-dir", required=True, help="label_2 folder")
     p.add_argument("--det-dir", required=True, help="results folder: <id>.txt with 16 fields, score last")
     p.add_argument("--split", help="ImageSets name or a file of frame ids (default: every file in --gt-dir)")
-    p.add_argument("--protocol", choices=["official", "paper"], default="official")
+    p.add_argument("--protocol", choices=["official", "paper"], default="official",
+                   help="official: KITTI's per-class rules; paper: class-agnostic, Car/Van/Truck at 0.7, "
+                        "Pedestrian/Cyclist at 0.4")
     p.add_argument("--json", help="write the result here (and precision-recall curves beside it as PNG)")
     p.add_argument("--operating-points", metavar="CLASS",
                    help="also print the moderate BEV curve of CLASS (All under --protocol paper) as score "

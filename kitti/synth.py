@@ -10,7 +10,6 @@ the image_2 camera of a real KITTI calibration cast rays into the same parts. La
 come from the scene: the 2D box is the projected 3D box clipped to the image (as
 KITTI's are), truncation from that clipping, occlusion from the render's depth buffer.
 """
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -332,10 +331,14 @@ def _write_bytes(path, data):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from .cli import command_parser
+    parser = command_parser("python -m kitti.synth",
+                            "Write synthetic KITTI: ray-cast LiDAR and rendered camera images of simple street "
+                            "scenes, with labels, calibration and train/val split files (half each).",
+                            "python -m kitti.synth --out data/synth --frames 300")
     parser.add_argument("--out", required=True, help="data root to write (KITTI layout)")
-    parser.add_argument("--frames", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--frames", type=int, default=20, help="number of frames")
+    parser.add_argument("--seed", type=int, default=0, help="seed: the same seed writes the same bytes")
     args = parser.parse_args(argv)
     if args.frames < 1:
         parser.error("--frames must be at least 1")

@@ -2,7 +2,6 @@
 
 python -m resnet_fastai.bench --arch resnet101 --batch-size 16 --precision fp32|bf16 --json OUT
 """
-import argparse
 import json
 import time
 
@@ -12,13 +11,16 @@ from kitti.io import write_text_atomic
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--arch", default="resnet101")
-    p.add_argument("--batch-size", type=int, default=16)
-    p.add_argument("--precision", choices=["fp32", "bf16"], default="bf16")
-    p.add_argument("--batches", type=int, default=5)
-    p.add_argument("--size", type=int, default=224)
-    p.add_argument("--json", required=True)
+    from kitti.cli import command_parser
+    p = command_parser("python -m resnet_fastai.bench",
+                       "Benchmark the classifier's forward pass: milliseconds per crop, written to --json.",
+                       "python -m resnet_fastai.bench --arch resnet101 --precision bf16 --json bench.json")
+    p.add_argument("--arch", default="resnet101", help="torchvision ResNet")
+    p.add_argument("--batch-size", type=int, default=16, help="crops per batch")
+    p.add_argument("--precision", choices=["fp32", "bf16"], default="bf16", help="compute precision")
+    p.add_argument("--batches", type=int, default=5, help="timed batches after a warm-up")
+    p.add_argument("--size", type=int, default=224, help="crop side in pixels")
+    p.add_argument("--json", required=True, help="write the figures here")
     args = p.parse_args(argv)
     import torch
     from fastai.vision.all import create_vision_model

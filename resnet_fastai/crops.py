@@ -2,7 +2,6 @@
 
 python -m resnet_fastai.crops --data-root R --split train --out CROPS [--per-class 1000] [--seed 0]
 """
-import argparse
 import csv
 import io
 import sys
@@ -137,12 +136,16 @@ def make_crops(root, split, out, per_class=1000, seed=0, progress=True):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data-root", required=True)
-    p.add_argument("--split", default="train")
-    p.add_argument("--out", required=True)
-    p.add_argument("--per-class", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
+    from kitti.cli import command_parser
+    p = command_parser("python -m resnet_fastai.crops",
+                       "Cut the labelled objects of the five classes out of image_2 into an ImageNet-style "
+                       "folder, balanced to --per-class crops per class (paper: 1000), with Figs. 2.1 and 2.2.",
+                       "python -m resnet_fastai.crops --data-root data/kitti --split train --out data/crops")
+    p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
+    p.add_argument("--split", default="train", help="ImageSets name or a file of frame ids")
+    p.add_argument("--out", required=True, help="crops folder to write (one subfolder per class)")
+    p.add_argument("--per-class", type=int, default=1000, help="crops kept per class")
+    p.add_argument("--seed", type=int, default=0, help="seed of the balancing draw")
     args = p.parse_args(argv)
     try:
         rows, counts = make_crops(args.data_root, args.split, args.out, args.per_class, args.seed)

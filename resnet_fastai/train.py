@@ -4,7 +4,6 @@ python -m resnet_fastai.train --crops CROPS --out RUN [--arch resnet101] [--no-p
     [--stage1-epochs 60] [--stage1-lr 3e-3|auto] [--stage2-epochs 100] [--stage2-lr 1e-6:1e-5|auto]
     [--bs 32] [--seed 42] [--precision fp32|bf16|fp16]
 """
-import argparse
 import csv
 import io
 import json
@@ -13,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from kitti.cli import command_parser
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 
@@ -32,22 +32,27 @@ def parse_lr(text, name):
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = command_parser("python -m resnet_fastai.train",
+                       "Train the crop classifier as the paper does: Resize(460), aug_transforms(size=224), "
+                       "lr_find, fit_one_cycle frozen (stage 1), then unfrozen with discriminative rates "
+                       "(stage 2). Rerunning the same command with the same --out resumes after the last epoch.",
+                       "python -m resnet_fastai.train --crops data/crops --out runs/classifier")
     p.add_argument("--crops", required=True, help="ImageNet-style folder: one subfolder per class")
-    p.add_argument("--out", required=True)
-    p.add_argument("--arch", default="resnet101", choices=["resnet18", "resnet34", "resnet50", "resnet101"])
+    p.add_argument("--out", required=True, help="run folder: weights, checkpoint, metrics, figures")
+    p.add_argument("--arch", default="resnet101", choices=["resnet18", "resnet34", "resnet50", "resnet101"],
+                   help="torchvision ResNet (paper: resnet101)")
     p.add_argument("--no-pretrained", action="store_true", help="random initialisation (no ImageNet download)")
     p.add_argument("--pretrained-weights", help="a local torchvision state dict of --arch to start from")
-    p.add_argument("--stage1-epochs", type=int, default=60)
-    p.add_argument("--stage1-lr", default=PAPER_STAGE1_LR)
-    p.add_argument("--stage2-epochs", type=int, default=100)
-    p.add_argument("--stage2-lr", default=PAPER_STAGE2_LR)
-    p.add_argument("--bs", type=int, default=32)
-    p.add_argument("--seed", type=int, default=42)
+    p.add_argument("--stage1-epochs", type=int, default=60, help="frozen stage (paper: 60)")
+    p.add_argument("--stage1-lr", default=PAPER_STAGE1_LR, help="a rate, LOW:HIGH, or auto (lr_find's suggestion)")
+    p.add_argument("--stage2-epochs", type=int, default=100, help="unfrozen stage (paper: 100)")
+    p.add_argument("--stage2-lr", default=PAPER_STAGE2_LR, help="a rate, LOW:HIGH (discriminative), or auto")
+    p.add_argument("--bs", type=int, default=32, help="batch size")
+    p.add_argument("--seed", type=int, default=42, help="seed of the split, the weights and the augmentation")
     p.add_argument("--reproducible", action="store_true",
                    help="deterministic cuDNN (fastai's set_seed(reproducible=True)); slower on a GPU")
     p.add_argument("--workers", type=int, help="DataLoader worker processes (default: fastai's, one per CPU core)")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32", help="mixed precision to train in")
     p.add_argument("--presize", type=int, default=460, help="item resize (paper: 460)")
     p.add_argument("--size", type=int, default=224, help="final crop after augmentation (paper: 224)")
     p.add_argument("--lr-find-iters", type=int, default=100, help="mini-batches of each lr_find (fastai: 100)")

@@ -3,7 +3,6 @@ pipeline on one core, peak memory. Medians over frames after a warm-up.
 
 python -m voxelnet_keras.bench --config paper --data-root R --split S --precision fp32|bf16 --json OUT
 """
-import argparse
 import json
 import os
 import resource
@@ -187,15 +186,20 @@ def pipeline_one_core(config_name, root, split, frames):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--config", default="paper")
-    p.add_argument("--data-root", required=True)
-    p.add_argument("--split", default="sample")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="bf16")
+    from kitti.cli import command_parser
+    p = command_parser("python -m voxelnet_keras.bench",
+                       "Benchmark VoxelNet: milliseconds and GFLOP per stage, a training step and the input "
+                       "pipeline, written to --json (and BENCHMARKS.md).",
+                       "python -m voxelnet_keras.bench --config paper --data-root ../shared/kitti_sample "
+                       "--split sample --precision bf16 --json bench.json")
+    p.add_argument("--config", default="paper", help="config name or JSON file")
+    p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
+    p.add_argument("--split", default="sample", help="ImageSets name or a file of frame ids")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="bf16", help="compute precision")
     p.add_argument("--weights", help="trained weights (default: a freshly initialised model; the cost is the same)")
     p.add_argument("--repeats", type=int, default=2, help="runs of each frame")
-    p.add_argument("--no-train-step", action="store_true")
-    p.add_argument("--json", required=True)
+    p.add_argument("--no-train-step", action="store_true", help="skip timing a training step")
+    p.add_argument("--json", required=True, help="write the figures here")
     args = p.parse_args(argv)
     from .config import load_config
     config = load_config(args.config)

@@ -3,7 +3,6 @@
 python -m voxelnet_keras.predict --weights W --config paper --data-root R --split S --out DIR
     [--score-threshold X] [--precision fp32|bf16|fp16]
 """
-import argparse
 import os
 import sys
 import time
@@ -80,20 +79,26 @@ class Detector:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--weights", required=True)
-    p.add_argument("--config", default="paper")
-    p.add_argument("--data-root", required=True)
-    p.add_argument("--split", required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--score-threshold", type=float)
+    from kitti.cli import command_parser
+    p = command_parser("python -m voxelnet_keras.predict",
+                       "Run a trained VoxelNet over a split and write one KITTI result file per frame "
+                       "(type Object, the VoxelNet score last).",
+                       "python -m voxelnet_keras.predict --weights runs/voxelnet/voxelnet.weights.h5 "
+                       "--data-root data/kitti --split val --out results/voxelnet")
+    p.add_argument("--weights", required=True, help="a .weights.h5 file written by voxelnet_keras.train")
+    p.add_argument("--config", help="config name or JSON (default: config.json beside the weights, else paper)")
+    p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
+    p.add_argument("--split", required=True, help="ImageSets name or a file of frame ids")
+    p.add_argument("--out", required=True, help="folder for the <id>.txt result files")
+    p.add_argument("--score-threshold", type=float, help="default: the config's inference.score_threshold")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="fp32",
                    help="auto: bf16 on GPUs that have it, fp16 on older ones, fp32 on a CPU")
     args = p.parse_args(argv)
     import kitti
     from .config import load_config
     try:
-        config = load_config(args.config)
+        beside = Path(args.weights).with_name("config.json")
+        config = load_config(args.config or (str(beside) if beside.is_file() else "paper"))
         data = kitti.Dataset(args.data_root)
         ids = data.ids(args.split)
         detector = Detector(config, args.weights, args.precision)

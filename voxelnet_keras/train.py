@@ -7,7 +7,6 @@ python -m voxelnet_keras.train --config paper --data-root R --split train [--val
 Rerunning the same command with the same --out resumes from the last checkpoint: the end of an
 epoch, or a step checkpoint inside one (the epoch's seeded order then skips the steps done).
 """
-import argparse
 import json
 import math
 import os
@@ -18,6 +17,7 @@ from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
+from kitti.cli import command_parser
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 
@@ -28,25 +28,31 @@ HISTORY_FIELDS = ["epoch", "steps", "loss", "cls_loss", "reg_loss", "pos_score",
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description="Train VoxelNet on a KITTI data root.")
-    p.add_argument("--config", default="paper")
-    p.add_argument("--data-root", required=True)
-    p.add_argument("--split", default="train")
+    p = command_parser(
+        "python -m voxelnet_keras.train",
+        "Train VoxelNet on a KITTI data root: the paper's recipe (SGD 0.01, then 0.001 for the last "
+        "5/35 of the run, effective batch 16) unless the config says otherwise. Rerunning the same "
+        "command with the same --out resumes from its last checkpoint.",
+        "python -m voxelnet_keras.train --config paper --data-root data/kitti --split train --val-split val "
+        "--out runs/voxelnet --precision auto")
+    p.add_argument("--config", default="paper", help="built-in config name (paper, small, demo) or a JSON file")
+    p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
+    p.add_argument("--split", default="train", help="ImageSets name or a file of frame ids to train on")
     p.add_argument("--val-split", help="frames to validate on after each epoch (losses, scores, boxes per frame, "
                                        "and moderate BEV AP R11 of the paper protocol)")
     p.add_argument("--val-every", type=int, default=1, help="validate after every N-th epoch (and the last)")
-    p.add_argument("--out", required=True)
-    p.add_argument("--epochs", type=int)
+    p.add_argument("--out", required=True, help="run folder: weights, checkpoints, history, figures")
+    p.add_argument("--epochs", type=int, help="epochs (default: the config's, 35 for the paper)")
     p.add_argument("--batch-size", type=int, help="effective batch: frames per SGD step (default: the config's, 16)")
     p.add_argument("--accum-steps", type=int, help="micro-batches accumulated per SGD step (default: the batch size, "
                                                    "i.e. micro-batches of one frame)")
     p.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
-                   help="also checkpoint every N optimizer steps inside an epoch (default 0: every 15 minutes of "
+                   help="also checkpoint every N optimizer steps inside an epoch (0: every 15 minutes of "
                         "training); rerunning the command resumes from the last one, mid-epoch")
-    p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--no-augment", action="store_true", help="train without the paper's data augmentation")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="fp32",
                    help="auto: bf16 on GPUs that have it, fp16 with loss scaling on older ones, fp32 on a CPU")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the weights, the frame order and the augmentation")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with another config")
     return p.parse_args(argv)
 

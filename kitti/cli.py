@@ -1,0 +1,21 @@
+"""One convention for every command: `--help` names the command as it is run, shows each option's
+default and ends with an example; a usage error is one line on stderr and exit status 2."""
+import argparse
+import sys
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+class CommandParser(argparse.ArgumentParser):
+    def error(self, message):
+        print(f"error: {message} (see `{self.prog} --help`)", file=sys.stderr)
+        sys.exit(2)
+
+
+def command_parser(prog, description, example):
+    """`prog` as the user types it (`python -m voxelnet_keras.train`), a description in whole
+    sentences, and one example command line."""
+    return CommandParser(prog=prog, description=description, epilog=f"example:\n  {example}",
+                         formatter_class=_Formatter)
