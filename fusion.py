@@ -29,6 +29,7 @@ from resnet_fastai.crops import crop_box
 REPO = Path(__file__).resolve().parent
 DEFAULT_VOXELNET = Path("runs/voxelnet/voxelnet.weights.h5")
 DEFAULT_CLASSIFIER = Path("runs/classifier/classifier.pth")
+DEFAULT_SCORE = "detector"   # see README: both measured on the sample frames and synthetic val
 MIN_CROP_PIXELS = 8          # a projected box narrower or lower than this is too small to classify
 STAGES = ("load", "fov", "voxelize", "network", "postprocess", "project", "classify")
 DARKNESS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
@@ -54,6 +55,8 @@ def parse_args(argv=None):
                    help="classifier.pth (classifier.json beside it) or its run folder")
     p.add_argument("--out", default="outputs", help="folder for the results, pictures and JSON")
     p.add_argument("--score-threshold", type=float, help="VoxelNet score threshold (default: the config's)")
+    p.add_argument("--score", choices=["detector", "product"], default=DEFAULT_SCORE,
+                   help="the results' score: VoxelNet's, or VoxelNet's times the class probability")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32", help="compute precision of both networks")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                    help="where the classifier runs: auto picks CUDA when torch sees a GPU")
@@ -161,7 +164,15 @@ def share_gpu():
         tf.config.experimental.set_memory_growth(gpu, True)
 
 
-def to_objects(detections):
+def fused_score(detection, rule):
+    """The results file's score: the VoxelNet score ("detector"), or its product with the class
+    probability ("product"; an unclassified detection keeps the detector's score)."""
+    if rule == "product" and detection["probability"] is not None:
+        return detection["voxelnet_score"] * detection["probability"]
+    return detection["voxelnet_score"]
+
+
+def to_objects(detections, score=DEFAULT_SCORE):
     """KITTI result lines: every detection with a 2D box; unclassified ones keep type Object."""
     objects = []
     for d in detections:
@@ -169,7 +180,7 @@ def to_objects(detections):
             continue
         x, y, z, h, w, l, ry = d["camera_box"]
         objects.append(kitti.Object3D(d["class"] or "Object", 0.0, 0, d["alpha"], tuple(d["box2d"]), h, w, l, x, y, z,
-                                      ry, d["voxelnet_score"]))
+                                      ry, fused_score(d, score)))
     return objects
 
 
@@ -179,13 +190,11 @@ def draw_image(image, detections, calib, path):
     for d in detections:
         if d["box2d"] is None:
             continue
-        corners = kitti.box3d_corners(np.array([d["camera_box"]]))[0]
-        if np.any(corners[:, 2] < 0.1):
-            continue
-        uv = calib.rect_to_image(corners).astype(int)
+        segments, valid = kitti.geometry.near_clipped_edges(kitti.box3d_corners(np.array([d["camera_box"]])))
+        uv = calib.rect_to_image(segments[0][valid[0]].reshape(-1, 3)).reshape(-1, 2, 2)
         colour = (0, 220, 0) if d["class"] else (0, 160, 255)
-        for a, b in kitti.geometry.BOX_EDGES:
-            cv2.line(canvas, tuple(uv[a]), tuple(uv[b]), colour, 2, cv2.LINE_AA)
+        for a, b in np.clip(uv, -10000, 10000).astype(int):      # edges cut at the near plane, as the 2D box
+            cv2.line(canvas, tuple(a), tuple(b), colour, 2, cv2.LINE_AA)
         label = f"{d['class']} {d['probability']:.2f}" if d["class"] else "unclassified"
         x1, y1 = int(d["box2d"][0]), max(int(d["box2d"][1]) - 4, 10)
         cv2.putText(canvas, label, (x1, y1), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
@@ -237,7 +246,7 @@ def print_table(frame_id, detections, timing):
 
 def fuse_frame(fusion, data, frame_id, out, args, quiet=False):
     detections, timing, image = fusion.run(data, frame_id, args.score_threshold, args.darken)
-    kitti.write_labels(out / f"{frame_id}.txt", to_objects(detections))
+    kitti.write_labels(out / f"{frame_id}.txt", to_objects(detections, args.score))
     write_text_atomic(out / f"{frame_id}.json", json.dumps({"frame": frame_id, "darken": args.darken,
                                                             "detections": detections}, indent=2))
     if not quiet:

@@ -32,6 +32,19 @@ BOX_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7
                       [0, 4], [1, 5], [2, 6], [3, 7]])
 
 
+def near_clipped_edges(corners):
+    """The 12 edges of each box (N, 8, 3 camera corners) cut at the near plane: (N, 12, 2, 3)
+    segment end points and (N, 12) whether any of the edge is in front of the plane."""
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 8, 3)
+    a, b = corners[:, BOX_EDGES[:, 0]], corners[:, BOX_EDGES[:, 1]]   # (N, 12, 3)
+    da, db = a[..., 2] - NEAR_PLANE, b[..., 2] - NEAR_PLANE
+    t = np.where((da * db) < 0, da / np.where(da != db, da - db, 1), 0)
+    cut = a + t[..., None] * (b - a)                                  # where the edge meets the plane
+    a = np.where((da < 0)[..., None], cut, a)
+    b = np.where((db < 0)[..., None], cut, b)
+    return np.stack([a, b], 2), (da >= 0) | (db >= 0)
+
+
 def box2d_from_corners(corners, calib, image_shape):
     """(N, 8, 3) camera corners -> (N, 4) x1, y1, x2, y2 clipped to the image.
 
@@ -39,20 +52,13 @@ def box2d_from_corners(corners, calib, image_shape):
     project correctly. A box wholly behind the camera gives a row of NaN; a box wholly
     outside the image gives a degenerate box (x1 == x2 or y1 == y2) on the border.
     """
-    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 8, 3)
-    n = len(corners)
+    segments, valid = near_clipped_edges(corners)
+    n = len(segments)
     height, width = image_shape[:2]
-    depth = corners[..., 2]
-    a, b = corners[:, BOX_EDGES[:, 0]], corners[:, BOX_EDGES[:, 1]]   # (N, 12, 3)
-    da, db = a[..., 2] - NEAR_PLANE, b[..., 2] - NEAR_PLANE
-    crosses = (da * db) < 0
-    t = np.where(crosses, da / np.where(crosses, da - db, 1), 0)
-    cut = a + t[..., None] * (b - a)
-    points = np.concatenate([corners, cut], 1)                        # (N, 20, 3)
-    valid = np.concatenate([depth >= NEAR_PLANE, crosses], 1)
-    uv = calib.rect_to_image(points.reshape(-1, 3)).reshape(n, 20, 2)
-    lo = np.where(valid[..., None], uv, np.inf).min(1)
-    hi = np.where(valid[..., None], uv, -np.inf).max(1)
+    uv = calib.rect_to_image(segments.reshape(-1, 3)).reshape(n, 12, 2, 2)
+    keep = np.repeat(valid[..., None], 2, -1)[..., None]
+    lo = np.where(keep, uv, np.inf).min((1, 2))
+    hi = np.where(keep, uv, -np.inf).max((1, 2))
     box = np.concatenate([lo, hi], 1)
     limit = np.array([width - 1, height - 1, width - 1, height - 1], dtype=np.float64)
     box = np.clip(box, 0, limit)

@@ -208,3 +208,31 @@ def test_gpu_check_script_runs_with_tiny_sizes_on_the_cpu(tmp_path):
     assert result["voxelnet"]["device"] == "cpu" and result["voxelnet"]["ms_per_step"] > 0
     assert result["voxelnet"]["precision"] == "fp32" and result["classifier"]["precision"] == "fp32"
     assert result["classifier"]["seconds_two_epochs_with_lr_find"] > 0
+
+
+def test_fused_score_is_the_detector_score_or_its_product_with_the_class_probability():
+    from fusion import to_objects
+    det = {"box2d": [10, 10, 50, 60], "camera_box": [1, 1.6, 20, 1.5, 1.6, 3.9, 0.1], "alpha": 0.0,
+           "class": "Car", "probability": 0.5, "voxelnet_score": 0.8}
+    unclassified = dict(det, **{"class": None, "probability": None})
+    assert [o.score for o in to_objects([det, unclassified], "detector")] == [0.8, 0.8]
+    assert [o.score for o in to_objects([det, unclassified], "product")] == [pytest.approx(0.4), 0.8]
+    assert [o.type for o in to_objects([det, unclassified])] == ["Car", "Object"]
+
+
+def test_a_box_across_the_near_plane_is_drawn_cut_there(sample, tmp_path):
+    """A car half behind the camera: its edges are cut at the near plane (as its 2D box is) and
+    drawn, not skipped."""
+    import cv2
+    from fusion import draw_image
+    from kitti.geometry import NEAR_PLANE, near_clipped_edges
+    calib = sample.calib("000001")
+    box = np.array([[1.5, 1.6, 1.0, 1.5, 1.6, 3.9, -np.pi / 2]])      # length along z: from -0.95 to 2.95 m
+    segments, valid = near_clipped_edges(kitti.box3d_corners(box))
+    assert valid.any() and not valid.all()
+    assert np.all(segments[valid][..., 2] >= NEAR_PLANE - 1e-9)
+    box2d = kitti.box2d_from_corners(kitti.box3d_corners(box), calib, (375, 1242))[0]
+    det = {"box2d": box2d.tolist(), "camera_box": box[0].tolist(), "class": "Car", "probability": 0.9}
+    draw_image(np.zeros((375, 1242, 3), np.uint8), [det], calib, tmp_path / "near.png")
+    drawn = cv2.imread(str(tmp_path / "near.png"))
+    assert (drawn[..., 1] > 200).sum() > 500                           # green edges are there
