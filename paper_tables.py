@@ -7,6 +7,7 @@ DIR/tables.md and DIR/tables.json: Table 3.1 (VoxelNet AP, paper protocol, and i
 Tables 3.2 and 3.3 (classifier after stage 1 and 2), Table 3.4 (per-class accuracy), each as
 {"paper": ..., "ours": ...}, the fused AP, and the run's figures copied beside.
 """
+import hashlib
 import json
 import os
 import platform
@@ -19,10 +20,13 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
 import numpy as np
 
+from fastprogress.fastprogress import progress_bar
+
 import kitti
 from kitti.cli import command_parser
 from kitti.eval import format_class_recall
 from kitti.io import write_text_atomic
+from voxelnet_keras.runio import read_csv
 
 PAPER = {
     "table_3_1": {"easy": 75.52, "moderate": 54.73, "hard": 53.92, "inference_ms": 253},
@@ -38,16 +42,47 @@ FIGURES = {"voxelnet": ["loss.png"],
 CLASSIFIER_KEYS = ("train_loss", "valid_loss", "accuracy", "precision", "recall", "f1")
 
 
+def weights_key(*paths):
+    """The cache folder's name: a hash of the weights' bytes, so new weights never meet old results."""
+    digest = hashlib.sha256()
+    for path in paths:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()[:12]
+
+
+def frames_to_do(results, ids):
+    """The frames of `ids` without a result file yet: an interrupted run continues where it was."""
+    return [i for i in ids if not (results / f"{i}.txt").is_file()]
+
+
+def unfinished(voxelnet_run, classifier_run):
+    """What each run has not finished of what it was asked, as sentences (empty: both finished)."""
+    missing = []
+    record = json.loads((voxelnet_run / "run.json").read_text()) if (voxelnet_run / "run.json").is_file() else {}
+    rows = read_csv(voxelnet_run / "history.csv")
+    planned, done = record.get("epochs"), int(rows[-1]["epoch"]) if rows else 0
+    if planned is None or done < planned:
+        missing.append(f"the VoxelNet run {voxelnet_run} has {done} of {planned or 'its'} epochs")
+    metrics = json.loads((classifier_run / "metrics.json").read_text())
+    missing += [f"the classifier run {classifier_run} has not finished {s}" for s in ("stage1", "stage2")
+                if s not in metrics]
+    return missing
+
+
 def voxelnet_table(run, data, ids, out):
-    """Predict the split (unless done), evaluate with the paper's protocol: Table 3.1."""
+    """Predict the split (what is not cached for these weights), evaluate with the paper's
+    protocol: Table 3.1."""
     from voxelnet_keras.config import load_config
     from voxelnet_keras.predict import Detector
-    results = out / "voxelnet_results"
+    results = out / "voxelnet_results" / weights_key(run / "voxelnet.weights.h5")
     timing_path = results / "timing.json"
-    if not timing_path.is_file():
+    todo = frames_to_do(results, ids)
+    if todo:
         detector = Detector(load_config(str(run / "config.json")), run / "voxelnet.weights.h5")
         totals = []
-        for frame in ids:
+        for frame in progress_bar(todo):
             timing = {}
             _, _, objects = detector.detect_frame(data, frame, timing=timing)
             kitti.write_labels(results / f"{frame}.txt", objects)
@@ -57,25 +92,28 @@ def voxelnet_table(run, data, ids, out):
     scores = evaluate_frames([data.labels(i) for i in ids],
                              [kitti.read_labels(results / f"{i}.txt", need_score=True) for i in ids], "paper")
     easy, moderate, hard = scores["r40"]["All"]["bev"]
-    return {"easy": easy, "moderate": moderate, "hard": hard,
-            "inference_ms": json.loads(timing_path.read_text())["ms"], "r11": scores["r11"]["All"]["bev"]}
+    ms = json.loads(timing_path.read_text())["ms"] if timing_path.is_file() else None
+    return {"easy": easy, "moderate": moderate, "hard": hard, "inference_ms": ms, "r11": scores["r11"]["All"]["bev"]}
 
 
 def classifier_tables(run):
+    """Tables 3.2-3.4 from the run's metrics (a stage not finished gives empty cells, --partial)."""
     metrics = json.loads((run / "metrics.json").read_text())
-    stage = lambda s: {k: metrics[s][k] for k in CLASSIFIER_KEYS}
-    per_class = metrics["stage2"]["per_class_accuracy"]
+    stage = lambda s: {k: metrics[s][k] for k in CLASSIFIER_KEYS} if s in metrics else {}
+    last = metrics.get("stage2", {})
+    per_class = last.get("per_class_accuracy", {})
     return stage("stage1"), stage("stage2"), {c: per_class.get(c) for c in PAPER["table_3_4"]}, \
-        metrics["stage2"]["inference_ms_per_image"]
+        last.get("inference_ms_per_image")
 
 
 def fused_ap(voxelnet_run, classifier_run, data, ids, out, device="auto"):
     """Fuse the split (unless done) and score it: official per class and paper protocol."""
     from fusion import Fusion, evaluate_split, to_objects
-    fused = out / "fused_results"
-    if not all((fused / f"{i}.txt").is_file() for i in ids):
+    fused = out / "fused_results" / weights_key(voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth")
+    todo = frames_to_do(fused, ids)
+    if todo:
         fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, device=device)
-        for frame in ids:
+        for frame in progress_bar(todo):
             detections, _, _ = fusion.run(data, frame)
             kitti.write_labels(fused / f"{frame}.txt", to_objects(detections))
     scores = evaluate_split(data, ids, fused)
@@ -123,6 +161,7 @@ def main(argv=None):
     p.add_argument("--out", required=True, help="folder for tables.md, tables.json and the cached predictions")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                    help="where the classifier runs: auto picks CUDA when torch sees a GPU")
+    p.add_argument("--partial", action="store_true", help="tabulate runs that have not finished, marked as such")
     args = p.parse_args(argv)
     voxelnet_run, classifier_run, out = Path(args.voxelnet_run), Path(args.classifier_run), Path(args.out)
     try:
@@ -132,6 +171,9 @@ def main(argv=None):
                 raise FileNotFoundError(f"{path} not found: is that a finished training run?")
         data = kitti.Dataset(args.data_root)
         ids = data.ids(args.split)
+        missing = unfinished(voxelnet_run, classifier_run)
+        if missing and not args.partial:
+            raise ValueError("; ".join(missing) + " (finish them, or give --partial to tabulate them as they are)")
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -146,7 +188,8 @@ def main(argv=None):
               "classifier_inference_ms": {"paper": 32, "ours": cnn_ms}}
     about = (f"Ours: data root `{data.root}`, split `{args.split}` ({len(ids)} frames); VoxelNet run "
              f"`{voxelnet_run}`, classifier run `{classifier_run}`; made on {platform.processor() or platform.machine()} "
-             f"with {os.cpu_count()} cores. The paper: KITTI val, Colab GPU.")
+             f"with {os.cpu_count()} cores. The paper: KITTI val, Colab GPU." +
+             (f" **Partial: {'; '.join(missing)}.**" if missing else ""))
     tables["about"] = about
     write_text_atomic(out / "tables.json", json.dumps(tables, indent=2))
     write_text_atomic(out / "tables.md", render(tables, about))

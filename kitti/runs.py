@@ -24,16 +24,18 @@ def code_commit(repo=REPO):
     return head.stdout.strip() + ("+changes" if dirty else "")
 
 
-def prepare_run_dir(out, settings, overwrite, reset):
+def prepare_run_dir(out, settings, overwrite, reset, free=()):
     """Make `out` the folder of a run with these settings; `reset(out)` clears a run with other
-    settings when `overwrite` is given. Writes run.json (settings + commit); returns `out`."""
+    settings when `overwrite` is given; keys in `free` (a run's length) may change on a resume.
+    Writes run.json (settings + commit); returns `out`."""
     out = Path(out)
     path = out / "run.json"
     commit = code_commit()
     if path.is_file():
         old = json.loads(path.read_text())
         old_commit = old.pop("commit", None)
-        if old != json.loads(json.dumps(settings)):
+        compared = lambda record: {k: v for k, v in record.items() if k not in free}
+        if compared(old) != compared(json.loads(json.dumps(settings))):
             if not overwrite:
                 sys.exit(f"error: {out} holds a run with other settings ({path}); use another --out, "
                          "or --overwrite to start afresh")

@@ -157,6 +157,22 @@ def test_paper_tables_from_real_runs(small_run, sample_classifier, sample_root, 
     assert "Table 3.1" in (tmp_path / "tables.md").read_text()
     assert "Of the 6 moderate objects" in (tmp_path / "tables.md").read_text()
     assert (tmp_path / "loss.png").is_file() and (tmp_path / "confusion_matrix.png").is_file()
+    # Predictions are cached per frame under a hash of the weights: new weights never meet old results.
+    from paper_tables import weights_key
+    key = weights_key(small_run / "voxelnet.weights.h5")
+    assert sorted(p.stem for p in (tmp_path / "voxelnet_results" / key).glob("*.txt")) == [f"{i:06d}" for i in range(6)]
+
+
+def test_paper_tables_refuse_an_unfinished_run(small_run, sample_classifier, sample_root, tmp_path):
+    run = tmp_path / "unfinished"
+    shutil.copytree(small_run, run)
+    lines = (run / "history.csv").read_text().splitlines()
+    (run / "history.csv").write_text("\n".join(lines[:3]) + "\n")          # killed after epoch 2 of 8
+    args = [sys.executable, "paper_tables.py", "--voxelnet-run", str(run), "--classifier-run", str(sample_classifier),
+            "--data-root", str(sample_root), "--split", "sample", "--out", str(tmp_path / "tables")]
+    proc = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 2 and "has 2 of 8 epochs" in proc.stderr and "--partial" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
 
 
 # A ResNet-18 from scratch that fits the nine crops of the six frames. Seed 10 puts the 22-px car

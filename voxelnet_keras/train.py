@@ -120,8 +120,8 @@ def main(argv=None):
     micro, accum = batch_plan(train_cfg, args.batch_size, args.accum_steps)
     record = {"config": config, "data_root": str(Path(args.data_root).resolve()), "split": args.split,
               "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum,
-              "augment": not args.no_augment, "precision": precision, "seed": args.seed}
-    out = prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree)
+              "augment": not args.no_augment, "precision": precision, "seed": args.seed, "epochs": epochs}
+    out = prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree, free=("epochs",))
     write_text_atomic(out / "config.json", json.dumps(config, indent=2))
 
     keras.utils.set_random_seed(args.seed)
