@@ -17,10 +17,13 @@ class Dataset:
         self.part = self.root / part
 
     def ids(self, split):
-        """Frame ids of ImageSets/<split>.txt (`split` a name like 'val' or a path to a list)."""
+        """Frame ids of ImageSets/<split>.txt (`split` a name like 'val' or a path to a list);
+        'trainval' without its own file is train followed by val."""
         path = Path(split)
         if not path.is_file():
             path = self.root / "ImageSets" / f"{split}.txt"
+        if not path.is_file() and split == "trainval":
+            return sorted(set(self.ids("train")) | set(self.ids("val")))
         if not path.is_file():
             raise FileNotFoundError(f"split {split!r}: neither a file nor {path}")
         ids = []

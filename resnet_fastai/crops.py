@@ -3,6 +3,7 @@
 python -m resnet_fastai.crops --data-root R --split train --out CROPS [--per-class 1000] [--seed 0]
 """
 import csv
+import dataclasses
 import io
 import sys
 from collections import Counter
@@ -28,14 +29,26 @@ def crop_box(image, box2d):
     return image[y1:y2, x1:x2]
 
 
-def collect(data, ids, progress=True):
-    """Every labelled object of the split: (frame, index, object), and counts of all types."""
+def projected_box2d(obj, calib, image_shape):
+    """The 2D box of the label's 3D box projected through the calibration (what the classifier
+    sees at fusion time, where the boxes come from VoxelNet), instead of the labelled 2D box."""
+    return tuple(kitti.box2d_from_corners(kitti.box3d_corners(np.array([obj.box3d])), calib, image_shape)[0])
+
+
+def collect(data, ids, boxes="labels", progress=True):
+    """Every labelled object of the split: (frame, index, object), and counts of all types.
+    boxes="projected" replaces each object's 2D box with its projected 3D box."""
     from fastprogress.fastprogress import progress_bar
     found, counts = [], Counter()
     for frame in (progress_bar(ids) if progress else ids):
-        for index, obj in enumerate(data.labels(frame)):
+        objects = data.labels(frame)
+        if boxes == "projected":
+            calib, shape = data.calib(frame), data.image_shape(frame)
+        for index, obj in enumerate(objects):
             counts[obj.type] += 1
             if obj.type in CLASSES:
+                if boxes == "projected":
+                    obj = dataclasses.replace(obj, box2d=projected_box2d(obj, calib, shape))
                 found.append((frame, index, obj))
     return found, counts
 
@@ -118,10 +131,15 @@ def _save(fig, path):
     tmp.replace(path)
 
 
-def make_crops(root, split, out, per_class=1000, seed=0, progress=True):
+def make_crops(root, split, out, per_class=1000, seed=0, progress=True, boxes="labels"):
     data = kitti.Dataset(root)
     ids = data.ids(split)
-    found, counts = collect(data, ids, progress)
+    found, counts = collect(data, ids, boxes, progress)
+    short = {c: counts[c] for c in CLASSES if counts[c] < per_class}
+    if short:
+        print(f"warning: fewer than --per-class {per_class} crops of {', '.join(f'{c} ({n})' for c, n in short.items())} "
+              f"in split {split!r}; --split trainval holds about twice as many (and leaks val into the fused "
+              "evaluation)", file=sys.stderr)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = write_crops(data, balance(found, per_class, seed), out, progress)
@@ -146,9 +164,12 @@ def main(argv=None):
     p.add_argument("--out", required=True, help="crops folder to write (one subfolder per class)")
     p.add_argument("--per-class", type=int, default=1000, help="crops kept per class")
     p.add_argument("--seed", type=int, default=0, help="seed of the balancing draw")
+    p.add_argument("--boxes", choices=["labels", "projected"], default="labels",
+                   help="labels: the labelled 2D boxes (the paper's); projected: the 3D labels projected, as the "
+                        "classifier sees VoxelNet's boxes at fusion time")
     args = p.parse_args(argv)
     try:
-        rows, counts = make_crops(args.data_root, args.split, args.out, args.per_class, args.seed)
+        rows, counts = make_crops(args.data_root, args.split, args.out, args.per_class, args.seed, boxes=args.boxes)
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -200,3 +200,20 @@ def test_device_is_cuda_only_where_torch_sees_a_gpu(trained_run):
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="torch sees no CUDA GPU"):
             pick_device("cuda")
+
+
+def test_projected_crops_are_the_3d_labels_projected_and_a_short_class_warns(sample_root, tmp_path, capsys):
+    """--boxes projected cuts what fusion cuts (the 3D box projected, wider than the tight label
+    box for pedestrians); a class with fewer objects than --per-class is named in a warning."""
+    from resnet_fastai.crops import projected_box2d
+    data = kitti.Dataset(sample_root)
+    rows, counts = make_crops(sample_root, "sample", tmp_path / "projected", per_class=3, progress=False,
+                              boxes="projected")
+    assert "warning: fewer than --per-class 3 crops of" in capsys.readouterr().err
+    for row in rows:
+        obj = data.labels(row["frame"])[int(row["index"])]
+        expected = projected_box2d(obj, data.calib(row["frame"]), data.image_shape(row["frame"]))
+        assert [float(row[k]) for k in ("x1", "y1", "x2", "y2")] == pytest.approx(expected)
+    labelled, _ = make_crops(sample_root, "sample", tmp_path / "labels", per_class=3, progress=False)
+    assert [r["path"] for r in rows] == [r["path"] for r in labelled]
+    assert any(float(p["x2"]) - float(p["x1"]) > float(l["x2"]) - float(l["x1"]) for p, l in zip(rows, labelled))
