@@ -22,6 +22,7 @@ warnings.filterwarnings("ignore", category=FutureWarning)      # torch.jit notic
 import numpy as np
 
 import kitti
+from drawing import draw_bev, draw_image
 from kitti.cli import command_parser
 from kitti.io import write_text_atomic
 from resnet_fastai.crops import crop_box
@@ -32,7 +33,6 @@ DEFAULT_CLASSIFIER = Path("runs/classifier/classifier.pth")
 DEFAULT_SCORE = "detector"   # see README: both measured on the sample frames and synthetic val
 MIN_CROP_PIXELS = 8          # a projected box narrower or lower than this is too small to classify
 STAGES = ("load", "fov", "voxelize", "network", "postprocess", "project", "classify")
-DARKNESS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
 
 
 class UserError(Exception):
@@ -184,50 +184,6 @@ def to_objects(detections, score=DEFAULT_SCORE):
     return objects
 
 
-def draw_image(image, detections, calib, path):
-    import cv2
-    canvas = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-    for d in detections:
-        if d["box2d"] is None:
-            continue
-        segments, valid = kitti.geometry.near_clipped_edges(kitti.box3d_corners(np.array([d["camera_box"]])))
-        uv = calib.rect_to_image(segments[0][valid[0]].reshape(-1, 3)).reshape(-1, 2, 2)
-        colour = (0, 220, 0) if d["class"] else (0, 160, 255)
-        for a, b in np.clip(uv, -10000, 10000).astype(int):      # edges cut at the near plane, as the 2D box
-            cv2.line(canvas, tuple(a), tuple(b), colour, 2, cv2.LINE_AA)
-        label = f"{d['class']} {d['probability']:.2f}" if d["class"] else "unclassified"
-        x1, y1 = int(d["box2d"][0]), max(int(d["box2d"][1]) - 4, 10)
-        cv2.putText(canvas, label, (x1, y1), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
-    _write_png(path, canvas)
-
-
-def draw_bev(points, detections, config, path, scale=10):
-    import cv2
-    r = config["point_range"]
-    height, width = int((r["x"][1] - r["x"][0]) * scale), int((r["y"][1] - r["y"][0]) * scale)
-    canvas = np.zeros((height, width, 3), np.uint8)
-    row = (r["x"][1] - points[:, 0]) * scale
-    col = (r["y"][1] - points[:, 1]) * scale
-    ok = (row >= 0) & (row < height) & (col >= 0) & (col < width)
-    canvas[row[ok].astype(int), col[ok].astype(int)] = (200, 200, 200)
-    for d in detections:
-        corners = kitti.iou.rect_corners(np.array(d["lidar_box"])[[0, 1, 3, 4, 6]][None])[0]
-        poly = np.stack([(r["y"][1] - corners[:, 1]) * scale, (r["x"][1] - corners[:, 0]) * scale], -1).astype(np.int32)
-        colour = (0, 220, 0) if d["class"] else (0, 160, 255)
-        cv2.polylines(canvas, [poly], True, colour, 2, cv2.LINE_AA)
-        if d["class"]:
-            cv2.putText(canvas, d["class"], tuple(poly[0]), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
-    _write_png(path, canvas)
-
-
-def _write_png(path, bgr):
-    import cv2
-    ok, data = cv2.imencode(".png", bgr)
-    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
-    tmp.write_bytes(data.tobytes())
-    tmp.replace(path)
-
-
 def print_table(frame_id, detections, timing):
     print(f"frame {frame_id}: {len(detections)} detection(s)" + ("" if detections else " - nothing found, "
                                                                  "empty outputs written"))
@@ -267,59 +223,6 @@ def evaluate_split(data, ids, out):
             "class_recall_moderate": class_recall(gts, dets)}
 
 
-def ground_truth_accuracy(fusion, data, ids, gamma):
-    """The classifier alone on the labelled boxes of the five classes, darkened by gamma."""
-    crops, truth = [], []
-    for frame in ids:
-        image = darken(data.image(frame), gamma)
-        for o in data.labels(frame):
-            if o.type in fusion.classifier.classes:
-                crop = crop_box(image, o.box2d)
-                if crop is not None and min(crop.shape[:2]) >= MIN_CROP_PIXELS:
-                    crops.append(crop)
-                    truth.append(o.type)
-    names, _ = fusion.classifier.predict(crops)
-    return float(np.mean([a == b for a, b in zip(names, truth)])) if truth else float("nan")
-
-
-def low_light_study(fusion, data, ids, out, args):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    rows = []
-    for gamma in DARKNESS:
-        args.darken = gamma
-        sub = out / f"darken_{gamma:g}"
-        sub.mkdir(parents=True, exist_ok=True)
-        boxes = []
-        for frame in ids:
-            detections, _ = fuse_frame(fusion, data, frame, sub, args, quiet=True)
-            boxes.append([d["lidar_box"] for d in detections])
-        scores = evaluate_split(data, ids, sub)
-        rows.append({"gamma": gamma, "classification_accuracy": ground_truth_accuracy(fusion, data, ids, gamma),
-                     "fused_ap_moderate": float(np.mean([scores["official"]["r40"][c]["bbox"][1]
-                                                         for c in ("Car", "Pedestrian", "Cyclist")])),
-                     "lidar_ap_moderate": scores["paper"]["r40"]["All"]["bev"][1],
-                     "lidar_boxes": boxes})
-    unchanged = all(r["lidar_boxes"] == rows[0]["lidar_boxes"] for r in rows)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    g = [r["gamma"] for r in rows]
-    ax.plot(g, [r["classification_accuracy"] for r in rows], "o-", label="classifier accuracy (GT boxes)")
-    ax.plot(g, [r["fused_ap_moderate"] / 100 for r in rows], "s-", label="fused AP, moderate (official, mean)")
-    ax.plot(g, [r["lidar_ap_moderate"] / 100 for r in rows], "^--", label="LiDAR AP, moderate (paper protocol)")
-    ax.set_xlabel("darkness gamma (pixel ** gamma)"), ax.set_ylim(0, 1.05), ax.legend(fontsize=8)
-    ax.set_title("Low light: the camera fades, the LiDAR does not")
-    fig.savefig(out / "low_light.png", dpi=100, bbox_inches="tight")
-    plt.close(fig)
-    summary = {"rows": [{k: v for k, v in r.items() if k != "lidar_boxes"} for r in rows],
-               "lidar_detections_unchanged": unchanged}
-    write_text_atomic(out / "low_light.json", json.dumps(summary, indent=2))
-    for r in summary["rows"]:
-        print(f"gamma {r['gamma']:>4}: accuracy {r['classification_accuracy']:.3f}, fused AP {r['fused_ap_moderate']:.2f}, "
-              f"LiDAR AP {r['lidar_ap_moderate']:.2f}")
-    print(f"LiDAR detections unchanged across darkness: {unchanged}")
-
-
 def main(argv=None):
     args = parse_args(argv)
     try:
@@ -341,6 +244,7 @@ def main(argv=None):
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         if args.low_light_study:
+            from low_light import low_light_study
             return low_light_study(fusion, data, ids, out, args) or 0
         runs = []
         iterator = ids

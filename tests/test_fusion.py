@@ -240,7 +240,7 @@ def test_a_box_across_the_near_plane_is_drawn_cut_there(sample, tmp_path):
     """A car half behind the camera: its edges are cut at the near plane (as its 2D box is) and
     drawn, not skipped."""
     import cv2
-    from fusion import draw_image
+    from drawing import draw_image
     from kitti.geometry import NEAR_PLANE, near_clipped_edges
     calib = sample.calib("000001")
     box = np.array([[1.5, 1.6, 1.0, 1.5, 1.6, 3.9, -np.pi / 2]])      # length along z: from -0.95 to 2.95 m

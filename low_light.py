@@ -1,0 +1,64 @@
+"""`python fusion.py --split S --low-light-study`: the classifier's accuracy on the labelled boxes
+and the fused AP as the camera image darkens (pixel ** gamma), with the LiDAR detections unchanged."""
+import json
+
+import numpy as np
+
+from fusion import MIN_CROP_PIXELS, darken, evaluate_split, fuse_frame
+from kitti.io import write_text_atomic
+from resnet_fastai.crops import crop_box
+
+DARKNESS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
+
+
+def ground_truth_accuracy(fusion, data, ids, gamma):
+    """The classifier alone on the labelled boxes of the five classes, darkened by gamma."""
+    crops, truth = [], []
+    for frame in ids:
+        image = darken(data.image(frame), gamma)
+        for o in data.labels(frame):
+            if o.type in fusion.classifier.classes:
+                crop = crop_box(image, o.box2d)
+                if crop is not None and min(crop.shape[:2]) >= MIN_CROP_PIXELS:
+                    crops.append(crop)
+                    truth.append(o.type)
+    names, _ = fusion.classifier.predict(crops)
+    return float(np.mean([a == b for a, b in zip(names, truth)])) if truth else float("nan")
+
+
+def low_light_study(fusion, data, ids, out, args):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = []
+    for gamma in DARKNESS:
+        args.darken = gamma
+        sub = out / f"darken_{gamma:g}"
+        sub.mkdir(parents=True, exist_ok=True)
+        boxes = []
+        for frame in ids:
+            detections, _ = fuse_frame(fusion, data, frame, sub, args, quiet=True)
+            boxes.append([d["lidar_box"] for d in detections])
+        scores = evaluate_split(data, ids, sub)
+        rows.append({"gamma": gamma, "classification_accuracy": ground_truth_accuracy(fusion, data, ids, gamma),
+                     "fused_ap_moderate": float(np.mean([scores["official"]["r40"][c]["bbox"][1]
+                                                         for c in ("Car", "Pedestrian", "Cyclist")])),
+                     "lidar_ap_moderate": scores["paper"]["r40"]["All"]["bev"][1],
+                     "lidar_boxes": boxes})
+    unchanged = all(r["lidar_boxes"] == rows[0]["lidar_boxes"] for r in rows)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    g = [r["gamma"] for r in rows]
+    ax.plot(g, [r["classification_accuracy"] for r in rows], "o-", label="classifier accuracy (GT boxes)")
+    ax.plot(g, [r["fused_ap_moderate"] / 100 for r in rows], "s-", label="fused AP, moderate (official, mean)")
+    ax.plot(g, [r["lidar_ap_moderate"] / 100 for r in rows], "^--", label="LiDAR AP, moderate (paper protocol)")
+    ax.set_xlabel("darkness gamma (pixel ** gamma)"), ax.set_ylim(0, 1.05), ax.legend(fontsize=8)
+    ax.set_title("Low light: the camera fades, the LiDAR does not")
+    fig.savefig(out / "low_light.png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    summary = {"rows": [{k: v for k, v in r.items() if k != "lidar_boxes"} for r in rows],
+               "lidar_detections_unchanged": unchanged}
+    write_text_atomic(out / "low_light.json", json.dumps(summary, indent=2))
+    for r in summary["rows"]:
+        print(f"gamma {r['gamma']:>4}: accuracy {r['classification_accuracy']:.3f}, fused AP {r['fused_ap_moderate']:.2f}, "
+              f"LiDAR AP {r['lidar_ap_moderate']:.2f}")
+    print(f"LiDAR detections unchanged across darkness: {unchanged}")
