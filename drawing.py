@@ -1,44 +1,78 @@
-"""The fusion's pictures: the projected 3D boxes on the camera image, and the bird's-eye view."""
+"""The fusion's pictures: the projected 3D boxes on the camera image, and the bird's-eye view
+(points, boxes with their heading, a range grid and the camera's field of view). With `truth`
+(the frame's labels) the ground truth is drawn beside the detections, in magenta."""
 from pathlib import Path
 
 import numpy as np
 
 import kitti
 
+CLASSIFIED, UNCLASSIFIED, TRUTH = (0, 220, 0), (0, 160, 255), (255, 0, 255)     # BGR
+GRID_METRES = 10
 
-def draw_image(image, detections, calib, path):
+
+def _colour(d):
+    return CLASSIFIED if d["class"] else UNCLASSIFIED
+
+
+def _draw_box3d(canvas, camera_box, calib, colour):
+    """A 3D box's edges, cut at the near plane (as its 2D box is)."""
+    import cv2
+    segments, valid = kitti.geometry.near_clipped_edges(kitti.box3d_corners(np.asarray(camera_box)[None]))
+    uv = calib.rect_to_image(segments[0][valid[0]].reshape(-1, 3)).reshape(-1, 2, 2)
+    for a, b in np.clip(uv, -10000, 10000).astype(int):
+        cv2.line(canvas, tuple(a), tuple(b), colour, 2, cv2.LINE_AA)
+
+
+def draw_image(image, detections, calib, path, truth=()):
     import cv2
     canvas = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    for obj in truth:
+        if obj.type != "DontCare":
+            _draw_box3d(canvas, obj.box3d, calib, TRUTH)
     for d in detections:
         if d["box2d"] is None:
             continue
-        segments, valid = kitti.geometry.near_clipped_edges(kitti.box3d_corners(np.array([d["camera_box"]])))
-        uv = calib.rect_to_image(segments[0][valid[0]].reshape(-1, 3)).reshape(-1, 2, 2)
-        colour = (0, 220, 0) if d["class"] else (0, 160, 255)
-        for a, b in np.clip(uv, -10000, 10000).astype(int):      # edges cut at the near plane, as the 2D box
-            cv2.line(canvas, tuple(a), tuple(b), colour, 2, cv2.LINE_AA)
+        _draw_box3d(canvas, d["camera_box"], calib, _colour(d))
         label = f"{d['class']} {d['probability']:.2f}" if d["class"] else "unclassified"
         x1, y1 = int(d["box2d"][0]), max(int(d["box2d"][1]) - 4, 10)
-        cv2.putText(canvas, label, (x1, y1), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
+        cv2.putText(canvas, label, (x1, y1), cv2.FONT_HERSHEY_SIMPLEX, 0.5, _colour(d), 1, cv2.LINE_AA)
     _write_png(path, canvas)
 
 
-def draw_bev(points, detections, config, path, scale=10):
+def draw_bev(points, detections, config, path, calib=None, image_shape=None, truth=(), scale=10):
+    """Bird's-eye view of the detection range, x (forward) up the picture, y (left) to the left."""
     import cv2
     r = config["point_range"]
     height, width = int((r["x"][1] - r["x"][0]) * scale), int((r["y"][1] - r["y"][0]) * scale)
+    to_pixels = lambda xy: np.stack([(r["y"][1] - xy[..., 1]) * scale, (r["x"][1] - xy[..., 0]) * scale], -1)
     canvas = np.zeros((height, width, 3), np.uint8)
-    row = (r["x"][1] - points[:, 0]) * scale
-    col = (r["y"][1] - points[:, 1]) * scale
+    origin = tuple(to_pixels(np.zeros(2)).astype(int))
+    for metres in range(GRID_METRES, int(max(r["x"][1], abs(r["y"][0]), r["y"][1]) * 1.5), GRID_METRES):
+        cv2.circle(canvas, origin, metres * scale, (60, 60, 60), 1)               # range rings
+        label_at = to_pixels(np.array([metres, 0.0])).astype(int)
+        if 0 <= label_at[1] < height:
+            cv2.putText(canvas, f"{metres} m", (label_at[0] + 3, label_at[1] - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                        (120, 120, 120), 1, cv2.LINE_AA)
+    if calib is not None and image_shape is not None:                          # the camera's field of view
+        for u in (0, image_shape[1] - 1):
+            ray = calib.rect_to_velo(np.array([[(u - calib.P2[0, 2]) / calib.P2[0, 0] * 100, 0, 100.0]]))[0]
+            cv2.line(canvas, origin, tuple(to_pixels(ray[:2]).astype(int)), (90, 90, 0), 1)
+    row, col = (r["x"][1] - points[:, 0]) * scale, (r["y"][1] - points[:, 1]) * scale
     ok = (row >= 0) & (row < height) & (col >= 0) & (col < width)
     canvas[row[ok].astype(int), col[ok].astype(int)] = (200, 200, 200)
-    for d in detections:
-        corners = kitti.iou.rect_corners(np.array(d["lidar_box"])[[0, 1, 3, 4, 6]][None])[0]
-        poly = np.stack([(r["y"][1] - corners[:, 1]) * scale, (r["x"][1] - corners[:, 0]) * scale], -1).astype(np.int32)
-        colour = (0, 220, 0) if d["class"] else (0, 160, 255)
+    boxes = [(kitti.camera_to_lidar_boxes(o.box3d[None], calib)[0], TRUTH, None)
+             for o in truth if o.type != "DontCare" and calib is not None]
+    boxes += [(np.array(d["lidar_box"]), _colour(d), d["class"]) for d in detections]
+    for box, colour, name in boxes:
+        corners = kitti.iou.rect_corners(box[[0, 1, 3, 4, 6]][None])[0]
+        poly = to_pixels(corners).astype(np.int32)
         cv2.polylines(canvas, [poly], True, colour, 2, cv2.LINE_AA)
-        if d["class"]:
-            cv2.putText(canvas, d["class"], tuple(poly[0]), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
+        front = box[:2] + box[3] / 2 * np.array([np.cos(box[6]), np.sin(box[6])])   # the heading
+        cv2.line(canvas, tuple(to_pixels(box[:2]).astype(int)), tuple(to_pixels(front).astype(int)), colour, 1,
+                 cv2.LINE_AA)
+        if name:
+            cv2.putText(canvas, name, tuple(poly[0]), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
     _write_png(path, canvas)
 
 

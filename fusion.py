@@ -54,6 +54,7 @@ def parse_args(argv=None):
     p.add_argument("--classifier-weights", default=str(DEFAULT_CLASSIFIER),
                    help="classifier.pth (classifier.json beside it) or its run folder")
     p.add_argument("--out", default="outputs", help="folder for the results, pictures and JSON")
+    p.add_argument("--show-gt", action="store_true", help="draw the frame's labels (magenta) beside the detections")
     p.add_argument("--score-threshold", type=float, help="VoxelNet score threshold (default: the config's)")
     p.add_argument("--score", choices=["detector", "product"], default=DEFAULT_SCORE,
                    help="the results' score: VoxelNet's, or VoxelNet's times the class probability")
@@ -207,10 +208,11 @@ def fuse_frame(fusion, data, frame_id, out, args, quiet=False):
                                                             "detections": detections}, indent=2))
     if not quiet:
         calib = data.calib(frame_id)
-        draw_image(image, detections, calib, out / f"{frame_id}.png")
+        truth = data.labels(frame_id) if args.show_gt and data.has_labels(frame_id) else ()
+        draw_image(image, detections, calib, out / f"{frame_id}.png", truth)
         points = data.velodyne(frame_id)
         points = points[kitti.fov_mask(points, calib, image.shape)]
-        draw_bev(points, detections, fusion.config, out / f"{frame_id}_bev.png")
+        draw_bev(points, detections, fusion.config, out / f"{frame_id}_bev.png", calib, image.shape, truth)
         print_table(frame_id, detections, timing)
     return detections, timing
 

@@ -252,3 +252,23 @@ def test_a_box_across_the_near_plane_is_drawn_cut_there(sample, tmp_path):
     draw_image(np.zeros((375, 1242, 3), np.uint8), [det], calib, tmp_path / "near.png")
     drawn = cv2.imread(str(tmp_path / "near.png"))
     assert (drawn[..., 1] > 200).sum() > 500                           # green edges are there
+
+
+def test_show_gt_draws_the_labels_beside_the_detections_in_both_pictures(sample, tmp_path):
+    import cv2
+    from drawing import TRUTH, draw_bev, draw_image
+    from voxelnet_keras.config import load_config
+    frame = "000001"
+    calib, image, truth = sample.calib(frame), sample.image(frame), sample.labels(frame)
+    points = sample.velodyne(frame)
+    magenta = lambda path: int(np.all(cv2.imread(str(path)) == TRUTH, -1).sum())
+    for shown in ((), truth):
+        draw_image(image, [], calib, tmp_path / "img.png", shown)
+        draw_bev(points, [], load_config("paper"), tmp_path / "bev.png", calib, image.shape, shown)
+        if shown:
+            assert magenta(tmp_path / "img.png") > 200 and magenta(tmp_path / "bev.png") > 50
+        else:
+            assert magenta(tmp_path / "img.png") == 0 and magenta(tmp_path / "bev.png") == 0
+    # the camera's field of view: two rays from the sensor, the range rings every 10 m
+    bev = cv2.imread(str(tmp_path / "bev.png"))
+    assert np.all(bev == (90, 90, 0), -1).sum() > 300 and np.all(bev == (60, 60, 60), -1).sum() > 300
