@@ -180,12 +180,16 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     stage1, stage2, per_class, cnn_ms = classifier_tables(classifier_run)
-    tables = {"table_3_1": {"paper": PAPER["table_3_1"], "ours": voxelnet_table(voxelnet_run, data, ids, out)},
-              "table_3_2": {"paper": PAPER["table_3_2"], "ours": stage1},
-              "table_3_3": {"paper": PAPER["table_3_3"], "ours": stage2},
-              "table_3_4": {"paper": PAPER["table_3_4"], "ours": per_class},
-              "fused": fused_ap(voxelnet_run, classifier_run, data, ids, out, args.device),
-              "classifier_inference_ms": {"paper": 32, "ours": cnn_ms}}
+    try:                                  # a frame's files missing or malformed: one line, not a traceback
+        tables = {"table_3_1": {"paper": PAPER["table_3_1"], "ours": voxelnet_table(voxelnet_run, data, ids, out)},
+                  "table_3_2": {"paper": PAPER["table_3_2"], "ours": stage1},
+                  "table_3_3": {"paper": PAPER["table_3_3"], "ours": stage2},
+                  "table_3_4": {"paper": PAPER["table_3_4"], "ours": per_class},
+                  "fused": fused_ap(voxelnet_run, classifier_run, data, ids, out, args.device),
+                  "classifier_inference_ms": {"paper": 32, "ours": cnn_ms}}
+    except (FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     about = (f"Ours: data root `{data.root}`, split `{args.split}` ({len(ids)} frames); VoxelNet run "
              f"`{voxelnet_run}`, classifier run `{classifier_run}`; made on {platform.processor() or platform.machine()} "
              f"with {os.cpu_count()} cores. The paper: KITTI val, Colab GPU." +

@@ -19,3 +19,9 @@ def command_parser(prog, description, example):
     sentences, and one example command line."""
     return CommandParser(prog=prog, description=description, epilog=f"example:\n  {example}",
                          formatter_class=_Formatter)
+
+
+def fail(message):
+    """A user error: one line on stderr, exit status 2 (tracebacks are for bugs)."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from .cli import fail
 from .io import write_text_atomic
 
 REPO = Path(__file__).resolve().parents[1]
@@ -37,8 +38,8 @@ def prepare_run_dir(out, settings, overwrite, reset, free=()):
         compared = lambda record: {k: v for k, v in record.items() if k not in free}
         if compared(old) != compared(json.loads(json.dumps(settings))):
             if not overwrite:
-                sys.exit(f"error: {out} holds a run with other settings ({path}); use another --out, "
-                         "or --overwrite to start afresh")
+                fail(f"{out} holds a run with other settings ({path}); use another --out, "
+                     "or --overwrite to start afresh")
             reset(out)
         elif old_commit != commit:
             print(f"warning: {out} was run with the code at commit {old_commit}; it continues with {commit}",

@@ -8,11 +8,10 @@ import csv
 import io
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
-from kitti.cli import command_parser
+from kitti.cli import command_parser, fail
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 
@@ -28,7 +27,7 @@ def parse_lr(text, name):
             return slice(lo, hi)
         return float(text)
     except ValueError:
-        sys.exit(f"error: {name} {text!r}: expected a number, LOW:HIGH, or auto")
+        fail(f"{name} {text!r}: expected a number, LOW:HIGH, or auto")
 
 
 def parse_args(argv=None):
@@ -81,7 +80,7 @@ def build_learner(args, dls):
     except Exception as err:  # urllib / torch.hub errors when offline
         if not pretrained:
             raise
-        sys.exit(f"error: could not download the ImageNet weights of {args.arch} ({type(err).__name__}: {err}). "
+        fail(f"could not download the ImageNet weights of {args.arch} ({type(err).__name__}: {err}). "
                  "Connect to the internet, or pass --pretrained-weights FILE (a torchvision state dict), "
                  "or train from scratch with --no-pretrained.")
     return learn
@@ -223,7 +222,7 @@ def main(argv=None):
     stage1_lr, stage2_lr = parse_lr(args.stage1_lr, "--stage1-lr"), parse_lr(args.stage2_lr, "--stage2-lr")
     crops = Path(args.crops)
     if not crops.is_dir() or not any(p.is_dir() for p in crops.iterdir()):
-        sys.exit(f"error: --crops {crops} is not a folder of class subfolders "
+        fail(f"--crops {crops} is not a folder of class subfolders "
                  "(make one with `python -m resnet_fastai.crops`)")
     from fastai.vision.all import set_seed
     from .plots import plot_confusion
@@ -256,7 +255,7 @@ def main(argv=None):
         else:
             suggestion = run_lr_find(learn, out, stage, args.lr_find_iters)
             if lr == "auto" and suggestion["valley"] is None:
-                sys.exit(f"error: --{stage}-lr auto needs lr_find's suggestion, which it could not make; "
+                fail(f"--{stage}-lr auto needs lr_find's suggestion, which it could not make; "
                          "give the rate (the paper's: --stage1-lr 3e-3, --stage2-lr 1e-6:1e-5)")
             if lr == "auto":
                 lr = suggestion["valley"] if number == 0 else slice(suggestion["valley"] / 10, suggestion["valley"])

@@ -45,3 +45,55 @@ def test_a_usage_error_is_one_line_and_exit_2(prog):
 def test_fusion_refuses_options_that_cannot_go_together(args, needle):
     proc = run(["fusion.py", *args])
     assert proc.returncode == 2 and needle in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def _one_line_exit_2(proc, needle):
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-1500:])
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], proc.stderr[-1500:]
+
+
+@pytest.fixture(scope="module")
+def bad(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bad")
+    (root / "ghost.txt").write_text("999999\n")
+    (root / "typo.json").write_text('{"base": "small", "train": {"lr_drop": 3}}')
+    (root / "crops").mkdir()
+    return root
+
+
+USER_ERRORS = [
+    ("train: no data root", ["-m", "voxelnet_keras.train", "--data-root", "{bad}/nowhere", "--out", "{out}"],
+     "does not exist"),
+    ("train: no such split", ["-m", "voxelnet_keras.train", "--data-root", "{sample}", "--split", "nosuch",
+                              "--out", "{out}"], "split 'nosuch'"),
+    ("train: a frame not there", ["-m", "voxelnet_keras.train", "--data-root", "{sample}", "--split",
+                                  "{bad}/ghost.txt", "--out", "{out}"], "999999 is not in data root"),
+    ("train: misspelt config key", ["-m", "voxelnet_keras.train", "--config", "{bad}/typo.json", "--data-root",
+                                    "{sample}", "--split", "sample", "--out", "{out}"], "did you mean 'train.lr_drop_epoch'"),
+    ("train: batch and accumulation", ["-m", "voxelnet_keras.train", "--data-root", "{sample}", "--split", "sample",
+                                       "--batch-size", "3", "--accum-steps", "2", "--out", "{out}"], "not a multiple"),
+    ("predict: no weights", ["-m", "voxelnet_keras.predict", "--weights", "{bad}/none.weights.h5", "--data-root",
+                             "{sample}", "--split", "sample", "--out", "{out}"], "not found"),
+    ("predict: no data root", ["-m", "voxelnet_keras.predict", "--weights", "{bad}/none.weights.h5", "--data-root",
+                               "{bad}/nowhere", "--split", "sample", "--out", "{out}"], "does not exist"),
+    ("classifier: no crops", ["-m", "resnet_fastai.train", "--crops", "{bad}/crops", "--out", "{out}"],
+     "not a folder of class subfolders"),
+    ("classifier: bad rate", ["-m", "resnet_fastai.train", "--crops", "{bad}/crops", "--stage1-lr", "fast",
+                              "--out", "{out}"], "expected a number"),
+    ("crops: no data root", ["-m", "resnet_fastai.crops", "--data-root", "{bad}/nowhere", "--out", "{out}"],
+     "does not exist"),
+    ("eval: no labels", ["-m", "kitti.eval", "--gt-dir", "{bad}/nowhere", "--det-dir", "{bad}"], "nowhere"),
+    ("paper tables: no runs", ["paper_tables.py", "--voxelnet-run", "{bad}/v", "--classifier-run", "{bad}/c",
+                               "--data-root", "{sample}", "--split", "sample", "--out", "{out}"], "finished training run"),
+]
+
+
+@pytest.mark.parametrize("case, args, needle", USER_ERRORS, ids=[c[0] for c in USER_ERRORS])
+def test_user_errors_are_one_line_exit_2_and_write_nothing(case, args, needle, bad, sample_root, tmp_path):
+    out = tmp_path / "out"
+    proc = run([a.format(bad=bad, sample=sample_root, out=out) for a in args])
+    _one_line_exit_2(proc, needle)
+    assert "Traceback" not in proc.stderr
+    if not case.startswith("eval"):
+        assert not out.exists(), f"{case}: wrote {sorted(out.iterdir())}"

@@ -4,7 +4,6 @@ python -m voxelnet_keras.predict --weights W --config paper --data-root R --spli
     [--score-threshold X] [--precision fp32|bf16|fp16]
 """
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -23,15 +22,15 @@ class Detector:
         from .anchors import make_anchors
         from .model import build_model
         from .precision import set_precision
+        weights = Path(weights)
+        if not weights.is_file():                        # before the model is built: say it at once
+            raise FileNotFoundError(f"VoxelNet weights {weights} not found "
+                                    "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
         set_precision(precision)
         self.tf = tf
         self.config = config
         self.anchors = make_anchors(config)
         self.model = build_model(config)
-        weights = Path(weights)
-        if not weights.is_file():
-            raise FileNotFoundError(f"VoxelNet weights {weights} not found "
-                                    "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
         try:
             self.model.load_weights(weights)
         except Exception as err:  # h5py and Keras raise many types for a bad file
@@ -79,7 +78,7 @@ class Detector:
 
 
 def main(argv=None):
-    from kitti.cli import command_parser
+    from kitti.cli import command_parser, fail
     p = command_parser("python -m voxelnet_keras.predict",
                        "Run a trained VoxelNet over a split and write one KITTI result file per frame "
                        "(type Object, the VoxelNet score last).",
@@ -103,20 +102,23 @@ def main(argv=None):
         ids = data.ids(args.split)
         detector = Detector(config, args.weights, args.precision)
     except (FileNotFoundError, ValueError) as err:
-        sys.exit(f"error: {err}")
+        fail(err)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     totals = {s: [] for s in STAGES}
     uncapped = []
-    for frame_id in ids:
-        timing, counts = {}, {}
-        _, _, objects = detector.detect_frame(data, frame_id, args.score_threshold, timing, counts)
-        kitti.write_labels(out / f"{frame_id}.txt", objects)
-        for s in STAGES:
-            totals[s].append(timing.get(s, 0.0))
-        uncapped.append(counts["after_nms"])
-        print(f"{frame_id}: {len(objects)} detections ({counts['after_nms']} after NMS, before the cap of "
-              f"{config['inference']['max_detections']})")
+    try:
+        for frame_id in ids:
+            timing, counts = {}, {}
+            _, _, objects = detector.detect_frame(data, frame_id, args.score_threshold, timing, counts)
+            kitti.write_labels(out / f"{frame_id}.txt", objects)
+            for s in STAGES:
+                totals[s].append(timing.get(s, 0.0))
+            uncapped.append(counts["after_nms"])
+            print(f"{frame_id}: {len(objects)} detections ({counts['after_nms']} after NMS, before the cap of "
+                  f"{config['inference']['max_detections']})")
+    except (FileNotFoundError, ValueError) as err:     # a frame's files missing or malformed
+        fail(err)
     print(f"boxes per frame after NMS, before the cap: mean {np.mean(uncapped):.1f}, max {max(uncapped)}")
     skip = 1 if len(ids) > 1 else 0  # the first frame traces the graph
     print("median ms per frame (first frame excluded): " + ", ".join(

@@ -17,7 +17,7 @@ from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
-from kitti.cli import command_parser
+from kitti.cli import command_parser, fail
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 
@@ -78,8 +78,20 @@ def batch_plan(train_cfg, batch_size, accum_steps):
     effective = batch_size or train_cfg["batch_size"]
     accum = accum_steps or effective
     if effective % accum:
-        sys.exit(f"error: --batch-size {effective} is not a multiple of --accum-steps {accum}")
+        fail(f"--batch-size {effective} is not a multiple of --accum-steps {accum}")
     return effective // accum, accum
+
+
+def check_frames(data, split):
+    """The split's ids, each with its velodyne, image_2, calib and label_2 files, or the first
+    that is missing named (before a run writes anything, and before hours of training)."""
+    ids = data.ids(split)
+    if not ids:
+        raise ValueError(f"split {split!r} of {data.root} lists no frames")
+    for frame in ids:
+        for kind, suffix in (("velodyne", ".bin"), ("image_2", ".png"), ("calib", ".txt"), ("label_2", ".txt")):
+            data.path(kind, frame, suffix)
+    return ids
 
 
 def score_counts(score_logits, labels, threshold):
@@ -113,7 +125,14 @@ def main(argv=None):
     from .runio import read_csv, save_weights_atomic, write_csv_atomic
     from .plots import plot_history
 
-    config = load_config(args.config)
+    try:                                         # everything is checked before anything is written to --out
+        config = load_config(args.config)
+        source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
+        ids = check_frames(source.data, args.split)
+        val_source = FrameSource(args.data_root, config) if args.val_split else None
+        val_ids = check_frames(val_source.data, args.val_split) if val_source else []
+    except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
+        fail(err)
     precision = set_precision(args.precision)
     train_cfg = dict(config["train"])
     epochs = args.epochs or train_cfg["epochs"]
@@ -125,10 +144,6 @@ def main(argv=None):
     write_text_atomic(out / "config.json", json.dumps(config, indent=2))
 
     keras.utils.set_random_seed(args.seed)
-    source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
-    ids = source.data.ids(args.split)
-    val_source = FrameSource(args.data_root, config) if args.val_split else None
-    val_ids = val_source.data.ids(args.val_split) if val_source else []
 
     model = build_model(config, batch_size=micro)
     optimizer = make_optimizer(keras, train_cfg)
