@@ -217,6 +217,26 @@ def fuse_frame(fusion, data, frame_id, out, args, quiet=False):
     return detections, timing
 
 
+def ground_truth_accuracy(fusion, data, ids, gamma=1.0, boxes="labels"):
+    """The classifier alone on the labelled objects of its classes, darkened by gamma: cropped by
+    their labelled 2D boxes (what it was trained on) or by their projected 3D boxes (what it sees
+    at fusion time, from VoxelNet)."""
+    from resnet_fastai.crops import projected_box2d
+    crops, truth = [], []
+    for frame in ids:
+        image = darken(data.image(frame), gamma)
+        calib = data.calib(frame)
+        for o in data.labels(frame):
+            if o.type in fusion.classifier.classes:
+                box = o.box2d if boxes == "labels" else projected_box2d(o, calib, image.shape)
+                crop = crop_box(image, box)
+                if crop is not None and min(crop.shape[:2]) >= MIN_CROP_PIXELS:
+                    crops.append(crop)
+                    truth.append(o.type)
+    names, _ = fusion.classifier.predict(crops)
+    return float(np.mean([a == b for a, b in zip(names, truth)])) if truth else float("nan")
+
+
 def evaluate_split(data, ids, out):
     from kitti.eval import class_recall, evaluate_frames
     gts = [data.labels(i) for i in ids]
@@ -258,11 +278,15 @@ def main(argv=None):
                 runs.append(fuse_frame(fusion, data, frame, out, args, quiet=len(ids) > 1)[1])
         if args.eval and args.split:
             scores = evaluate_split(data, ids, out)
+            scores["classifier_accuracy"] = {b: ground_truth_accuracy(fusion, data, ids, boxes=b)
+                                             for b in ("labels", "projected")}
             write_text_atomic(out / "eval.json", json.dumps(scores, indent=2))
             from kitti.eval import format_class_recall, format_table
             print(format_table(scores["official"]))
             print(format_table(scores["paper"]))
             print(format_class_recall(scores["class_recall_moderate"]))
+            print("classifier accuracy on the labelled objects, cropped by their label boxes {labels:.3f}, by their "
+                  "projected 3D boxes {projected:.3f}".format(**scores["classifier_accuracy"]))
         if args.timing_json:
             warm = runs[1:] if len(runs) > 1 else runs
             ms = {s: 1000 * float(np.median([t.get(s, 0) for t in warm])) for s in STAGES}

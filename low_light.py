@@ -4,26 +4,10 @@ import json
 
 import numpy as np
 
-from fusion import MIN_CROP_PIXELS, darken, evaluate_split, fuse_frame
+from fusion import evaluate_split, fuse_frame, ground_truth_accuracy
 from kitti.io import write_text_atomic
-from resnet_fastai.crops import crop_box
 
 DARKNESS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
-
-
-def ground_truth_accuracy(fusion, data, ids, gamma):
-    """The classifier alone on the labelled boxes of the five classes, darkened by gamma."""
-    crops, truth = [], []
-    for frame in ids:
-        image = darken(data.image(frame), gamma)
-        for o in data.labels(frame):
-            if o.type in fusion.classifier.classes:
-                crop = crop_box(image, o.box2d)
-                if crop is not None and min(crop.shape[:2]) >= MIN_CROP_PIXELS:
-                    crops.append(crop)
-                    truth.append(o.type)
-    names, _ = fusion.classifier.predict(crops)
-    return float(np.mean([a == b for a, b in zip(names, truth)])) if truth else float("nan")
 
 
 def low_light_study(fusion, data, ids, out, args):
@@ -41,6 +25,7 @@ def low_light_study(fusion, data, ids, out, args):
             boxes.append([d["lidar_box"] for d in detections])
         scores = evaluate_split(data, ids, sub)
         rows.append({"gamma": gamma, "classification_accuracy": ground_truth_accuracy(fusion, data, ids, gamma),
+                     "classification_accuracy_projected": ground_truth_accuracy(fusion, data, ids, gamma, "projected"),
                      "fused_ap_moderate": float(np.mean([scores["official"]["r40"][c]["bbox"][1]
                                                          for c in ("Car", "Pedestrian", "Cyclist")])),
                      "lidar_ap_moderate": scores["paper"]["r40"]["All"]["bev"][1],
@@ -59,6 +44,7 @@ def low_light_study(fusion, data, ids, out, args):
                "lidar_detections_unchanged": unchanged}
     write_text_atomic(out / "low_light.json", json.dumps(summary, indent=2))
     for r in summary["rows"]:
-        print(f"gamma {r['gamma']:>4}: accuracy {r['classification_accuracy']:.3f}, fused AP {r['fused_ap_moderate']:.2f}, "
+        print(f"gamma {r['gamma']:>4}: accuracy {r['classification_accuracy']:.3f} (projected boxes "
+              f"{r['classification_accuracy_projected']:.3f}), fused AP {r['fused_ap_moderate']:.2f}, "
               f"LiDAR AP {r['lidar_ap_moderate']:.2f}")
     print(f"LiDAR detections unchanged across darkness: {unchanged}")

@@ -76,6 +76,9 @@ def test_split_outputs_parse_and_are_scored(fused):
     named = scores["class_recall_moderate"]
     assert named["objects"] == 6 and named["per_class"]["Car"]["objects"] == 3
     assert 0 <= named["named"] <= named["found"] <= 1
+    # the classifier alone on the labelled objects: label-box crops and projected-box crops
+    assert set(scores["classifier_accuracy"]) == {"labels", "projected"}
+    assert all(0 <= v <= 1 for v in scores["classifier_accuracy"].values())
 
 
 def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sample_root, tmp_path):
