@@ -271,8 +271,8 @@ def main(argv=None):
         runs = []
         iterator = ids
         if len(ids) > 1:
-            from fastprogress.fastprogress import progress_bar
-            iterator = progress_bar(ids)
+            from tqdm import tqdm
+            iterator = tqdm(ids, desc="fusion", unit="frame")
         for frame in iterator:
             for _ in range(args.repeat):
                 runs.append(fuse_frame(fusion, data, frame, out, args, quiet=len(ids) > 1)[1])

@@ -20,7 +20,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
 import numpy as np
 
-from fastprogress.fastprogress import progress_bar
+from tqdm import tqdm
 
 import kitti
 from kitti.cli import command_parser
@@ -82,7 +82,7 @@ def voxelnet_table(run, data, ids, out):
     if todo:
         detector = Detector(load_config(str(run / "config.json")), run / "voxelnet.weights.h5")
         totals = []
-        for frame in progress_bar(todo):
+        for frame in tqdm(todo, desc="VoxelNet", unit="frame"):
             timing = {}
             _, _, objects = detector.detect_frame(data, frame, timing=timing)
             kitti.write_labels(results / f"{frame}.txt", objects)
@@ -113,7 +113,7 @@ def fused_ap(voxelnet_run, classifier_run, data, ids, out, device="auto"):
     todo = frames_to_do(fused, ids)
     if todo:
         fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, device=device)
-        for frame in progress_bar(todo):
+        for frame in tqdm(todo, desc="fusion", unit="frame"):
             detections, _, _ = fusion.run(data, frame)
             kitti.write_labels(fused / f"{frame}.txt", to_objects(detections))
     scores = evaluate_split(data, ids, fused)

@@ -311,8 +311,8 @@ def generate(out, frames, seed=0, progress=False):
     ids = [f"{i:06d}" for i in range(frames)]
     iterator = ids
     if progress:
-        from .progress import progress_bar
-        iterator = progress_bar(ids, "synthetic KITTI")
+        from tqdm import tqdm
+        iterator = tqdm(ids, desc="synthetic KITTI", unit="frame")
     for frame_id in iterator:
         points, image, labels = make_frame(seed * 1_000_003 + int(frame_id))
         ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
