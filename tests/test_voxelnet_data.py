@@ -221,3 +221,20 @@ def test_a_misspelt_config_key_is_an_error_naming_the_nearest(tmp_path):
             load_config(path)
     for name in ("paper", "small", "demo"):                  # the built-in ones are all valid
         assert load_config(name)["train"]["optimizer"] in ("sgd", "adam")
+
+
+def test_nms_with_the_circle_test_equals_plain_greedy_nms():
+    """The circumscribed-circle shortcut changes nothing: the same boxes as greedy NMS over every
+    pair, on 400 random boxes crowded enough to overlap."""
+    rng = np.random.default_rng(5)
+    boxes = np.column_stack([rng.uniform(0, 30, 400), rng.uniform(-15, 15, 400), np.full(400, -1.0),
+                             rng.uniform(0.5, 5, 400), rng.uniform(0.5, 2, 400), np.full(400, 1.5),
+                             rng.uniform(-np.pi, np.pi, 400)])
+    scores = rng.uniform(size=400)
+    iou = kitti.bev_iou(boxes[:, [0, 1, 3, 4, 6]], boxes[:, [0, 1, 3, 4, 6]])
+    order, alive, reference = np.argsort(-scores, kind="stable"), np.ones(400, bool), []
+    for k in order:
+        if alive[k]:
+            reference.append(k)
+            alive &= iou[k] <= 0.1
+    assert rotated_nms(boxes, scores, 0.1).tolist() == reference

@@ -9,9 +9,13 @@ from .targets import decode
 
 
 def rotated_nms(boxes, scores, iou_threshold, max_keep=None):
-    """Greedy NMS on BEV IoU of LiDAR boxes; indices kept, best first (at most max_keep)."""
+    """Greedy NMS on BEV IoU of LiDAR boxes; indices kept, best first (at most max_keep). The exact
+    rotated IoU is computed only for boxes whose circumscribed circles meet (the others cannot
+    overlap), which keeps hundreds of candidates cheap."""
     order = np.argsort(-scores, kind="stable")
     rects = lidar_bev_rects(boxes[order])
+    centres = boxes[order, :2]
+    radii = np.hypot(boxes[order, 3], boxes[order, 4]) / 2
     alive = np.ones(len(order), bool)
     keep = []
     for i in range(len(order)):
@@ -21,6 +25,7 @@ def rotated_nms(boxes, scores, iou_threshold, max_keep=None):
         if max_keep is not None and len(keep) == max_keep:
             break
         rest = np.nonzero(alive[i + 1:])[0] + i + 1
+        rest = rest[np.hypot(*(centres[rest] - centres[i]).T) < radii[rest] + radii[i]]
         iou = bev_iou_pairs(np.repeat(rects[i:i + 1], len(rest), 0), rects[rest])
         alive[rest[iou > iou_threshold]] = False
     return np.array(keep, dtype=np.int64)
