@@ -23,7 +23,7 @@ import numpy as np
 
 import kitti
 from drawing import draw_bev, draw_image
-from kitti.cli import command_parser
+from kitti.cli import command_parser, shard, take_shard
 from kitti.io import write_text_atomic
 from resnet_fastai.crops import crop_box
 
@@ -48,6 +48,8 @@ def parse_args(argv=None):
                        "python fusion.py --frame 000123        (or: python fusion.py --demo --frame 000123)")
     p.add_argument("--frame", help="six-digit KITTI frame id, e.g. 000123")
     p.add_argument("--split", help="run every frame of ImageSets/<split>.txt (or a file of ids)")
+    p.add_argument("--shard", type=shard, metavar="I/N",
+                   help="with --split: only every N-th frame from the I-th (N processes fill one --out)")
     p.add_argument("--data-root", default="data/kitti", help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--voxelnet-weights", default=str(DEFAULT_VOXELNET), help="VoxelNet .weights.h5")
     p.add_argument("--voxelnet-config", help="config name or path (default: config.json beside the weights, else paper)")
@@ -74,6 +76,8 @@ def parse_args(argv=None):
         p.error("give either --frame ID or --split NAME")
     if (args.eval or args.low_light_study) and not args.split:
         p.error("--eval and --low-light-study score a split: give --split NAME")
+    if args.shard and (not args.split or args.eval or args.low_light_study):
+        p.error("--shard takes a share of a --split; score the filled folder once with kitti.eval")
     return args
 
 
@@ -260,6 +264,7 @@ def main(argv=None):
         except FileNotFoundError as err:
             raise UserError(f"{err}; get KITTI's object data into it, or run `python fusion.py --demo --frame 000123`")
         ids = data.ids(args.split) if args.split else [args.frame]
+        ids = take_shard(ids, args.shard) if args.shard else ids
         if ids:
             data.path("velodyne", ids[0], ".bin")     # a missing frame is reported before the models load
         fusion = Fusion(args.voxelnet_weights, args.classifier_weights, args.voxelnet_config, args.precision, args.device)

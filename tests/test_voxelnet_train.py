@@ -227,3 +227,19 @@ def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights
     for (name, a), (_, b) in zip(weights(tmp_path / "straight" / "voxelnet.weights.h5"),
                                  weights(tmp_path / "killed" / "voxelnet.weights.h5")):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+def test_predict_shards_fill_one_folder_as_one_process_does(small_run, sample_root, tmp_path):
+    """--shard I/N over 3 processes writes the same result files as a single process."""
+    common = ["voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--data-root",
+              str(sample_root), "--split", "sample", "--score-threshold", "0.2"]
+    assert run(*common, "--out", str(tmp_path / "one")).returncode == 0
+    procs = [subprocess.Popen([sys.executable, "-m", *common, "--out", str(tmp_path / "sharded"), "--shard", f"{i}/3"],
+                              cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for i in range(3)]
+    assert all(p.wait(timeout=600) == 0 for p in procs)
+    one = {p.name: p.read_text() for p in (tmp_path / "one").glob("*.txt")}
+    sharded = {p.name: p.read_text() for p in (tmp_path / "sharded").glob("*.txt")}
+    assert len(one) == 6 and sharded == one
+    bad = run("voxelnet_keras.predict", "--weights", "w", "--data-root", ".", "--split", "s", "--out", "o",
+              "--shard", "3/3")
+    assert bad.returncode == 2 and "I must be in 0..N-1" in bad.stderr

@@ -78,7 +78,7 @@ class Detector:
 
 
 def main(argv=None):
-    from kitti.cli import command_parser, fail
+    from kitti.cli import command_parser, fail, shard, take_shard
     p = command_parser("python -m voxelnet_keras.predict",
                        "Run a trained VoxelNet over a split and write one KITTI result file per frame "
                        "(type Object, the VoxelNet score last).",
@@ -90,6 +90,8 @@ def main(argv=None):
     p.add_argument("--split", required=True, help="ImageSets name or a file of frame ids")
     p.add_argument("--out", required=True, help="folder for the <id>.txt result files")
     p.add_argument("--score-threshold", type=float, help="default: the config's inference.score_threshold")
+    p.add_argument("--shard", type=shard, default=(0, 1), metavar="I/N",
+                   help="predict only every N-th frame from the I-th: N processes fill one --out between them")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="fp32",
                    help="auto: bf16 on GPUs that have it, fp16 on older ones, fp32 on a CPU")
     args = p.parse_args(argv)
@@ -99,7 +101,7 @@ def main(argv=None):
         beside = Path(args.weights).with_name("config.json")
         config = load_config(args.config or (str(beside) if beside.is_file() else "paper"))
         data = kitti.Dataset(args.data_root)
-        ids = data.ids(args.split)
+        ids = take_shard(data.ids(args.split), args.shard)
         detector = Detector(config, args.weights, args.precision)
     except (FileNotFoundError, ValueError) as err:
         fail(err)
