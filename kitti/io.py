@@ -70,8 +70,8 @@ class Object3D:
         fields = [self.type, f"{self.truncation:.2f}", str(int(self.occlusion)), f"{self.alpha:.2f}",
                   *(f"{v:.2f}" for v in self.box2d),
                   *(f"{v:.2f}" for v in (self.h, self.w, self.l, self.x, self.y, self.z, self.ry))]
-        if self.score is not None:
-            fields.append(f"{self.score:.4f}")
+        if self.score is not None:   # all the digits: VoxelNet's scores crowd near 1, and 4 decimals tie them
+            fields.append(f"{self.score:.12g}")
         return " ".join(fields)
 
 

@@ -152,3 +152,13 @@ def test_tests_skip_without_the_sample_frames_except_in_ci(tmp_path):
         assert expected in proc.stdout, proc.stdout[-1500:]
         if ci == "false":
             assert "KITTI_SAMPLE" in proc.stdout
+
+
+def test_result_scores_keep_their_ranking_near_one(tmp_path):
+    """Scores of a trained VoxelNet crowd near 1 (0.99991, 0.99996, ...): written with 4 decimals
+    they tied at 1.0000 and the evaluation lost their order."""
+    scores = [0.99991, 0.99996, 0.999999, 0.5]
+    objects = [kitti.Object3D("Car", 0, 0, 0.1, (1, 2, 3, 4), 1.5, 1.6, 3.9, 1, 1.6, 20, 0.1, s) for s in scores]
+    kitti.write_labels(tmp_path / "000000.txt", objects)
+    back = [o.score for o in kitti.read_labels(tmp_path / "000000.txt", need_score=True)]
+    assert back == pytest.approx(scores, abs=1e-12) and len(set(back)) == 4
