@@ -14,20 +14,30 @@ from kitti.io import write_text_atomic
 REPO = Path(__file__).resolve().parent
 CACHE = REPO / ".cache" / "demo"
 FRAMES = 130
-VOXELNET_ARGS = ["--config", "demo", "--split", "train", "--seed", "0"]
+DEMO_VERSION = 2             # raise it when the demo's models or recipe change: older caches are retrained
+# 30 epochs of the 65 training frames (1,950 Adam steps, about 9 minutes here): the demo's first run stays
+# within 15 minutes; the demo config's own 45 epochs are for larger synthetic sets (README).
+VOXELNET_ARGS = ["--config", "demo", "--split", "train", "--seed", "0", "--epochs", "30"]
 CLASSIFIER_ARGS = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "6", "--stage1-lr", "3e-3",
                    "--stage2-epochs", "2", "--stage2-lr", "1e-4:1e-3", "--presize", "96", "--size", "64",
                    "--bs", "32", "--lr-find-iters", "30", "--workers", "0"]   # TensorFlow is loaded: no fork
 
 
 def prepare_demo(cache=CACHE):
-    """Paths of the demo's data root and weights, making whatever is missing."""
+    """Paths of the demo's data root and weights, making whatever is missing (and retraining the
+    models of a cache made by another DEMO_VERSION)."""
     cache = Path(cache)
     stamp = cache / "ready.json"
-    if stamp.is_file():
-        return {k: Path(v) for k, v in json.loads(stamp.read_text()).items() if k != "seconds"}
-    start = time.perf_counter()
     data, voxelnet, crops, classifier = cache / "kitti", cache / "voxelnet", cache / "crops", cache / "classifier"
+    if stamp.is_file():
+        ready = json.loads(stamp.read_text())
+        if ready.get("version") == DEMO_VERSION:
+            return {k: Path(ready[k]) for k in ("data_root", "voxelnet", "classifier")}
+        print(f"demo: the cache in {cache} is from another version of the demo; retraining its models")
+        stamp.unlink()
+        shutil.rmtree(voxelnet, ignore_errors=True)
+        shutil.rmtree(classifier, ignore_errors=True)
+    start = time.perf_counter()
     if not (data / "ImageSets" / "all.txt").is_file():
         print(f"demo: writing {FRAMES} synthetic KITTI frames to {data}")
         from kitti import synth
@@ -45,5 +55,6 @@ def prepare_demo(cache=CACHE):
         clf_train.main(["--crops", str(crops), "--out", str(classifier), *CLASSIFIER_ARGS])
     paths = {"data_root": str(data), "voxelnet": str(voxelnet / "voxelnet.weights.h5"),
              "classifier": str(classifier / "classifier.pth")}
-    write_text_atomic(stamp, json.dumps({**paths, "seconds": round(time.perf_counter() - start, 1)}, indent=2))
+    write_text_atomic(stamp, json.dumps({**paths, "version": DEMO_VERSION,
+                                         "seconds": round(time.perf_counter() - start, 1)}, indent=2))
     return {k: Path(v) for k, v in paths.items()}
