@@ -88,7 +88,7 @@ class VoxelNet(keras.Model):
         self.config = config
         anchors_per_cell = len(config["anchor"]["yaws_deg"])
         # BatchNorm statistics at inference and validation: each frame's own or the moving averages
-        bn = config["inference"]["batchnorm"]
+        bn = config["inference"].get("batchnorm", "frame")        # run configs of older code lack it
         self.feature_net = FeatureNet(config["vfe_channels"], bn)
         self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn)
         self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell, bn)

@@ -66,7 +66,7 @@ def learning_rate(train_cfg, epoch, epochs):
 
 def make_optimizer(keras, train_cfg):
     """SGD with momentum (the paper's), or Adam where a config asks for it (the demo's)."""
-    if train_cfg["optimizer"] == "adam":
+    if train_cfg.get("optimizer", "sgd") == "adam":     # run configs of older code lack the key
         return keras.optimizers.Adam(learning_rate=train_cfg["learning_rate"], global_clipnorm=train_cfg["clipnorm"])
     return keras.optimizers.SGD(learning_rate=train_cfg["learning_rate"], momentum=train_cfg["momentum"],
                                 global_clipnorm=train_cfg["clipnorm"])
