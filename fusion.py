@@ -30,7 +30,7 @@ from resnet_fastai.crops import crop_box
 REPO = Path(__file__).resolve().parent
 DEFAULT_VOXELNET = Path("runs/voxelnet/voxelnet.weights.h5")
 DEFAULT_CLASSIFIER = Path("runs/classifier/classifier.pth")
-DEFAULT_SCORE = "detector"   # see README: both measured on the sample frames and synthetic val
+DEFAULT_SCORE = "product"    # measured against "detector" on the sample frames and synthetic val (README)
 MIN_CROP_PIXELS = 8          # a projected box narrower or lower than this is too small to classify
 STAGES = ("load", "fov", "voxelize", "network", "postprocess", "project", "classify")
 
