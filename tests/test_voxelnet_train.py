@@ -237,9 +237,15 @@ def test_predict_shards_fill_one_folder_as_one_process_does(small_run, sample_ro
     procs = [subprocess.Popen([sys.executable, "-m", *common, "--out", str(tmp_path / "sharded"), "--shard", f"{i}/3"],
                               cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for i in range(3)]
     assert all(p.wait(timeout=600) == 0 for p in procs)
-    one = {p.name: p.read_text() for p in (tmp_path / "one").glob("*.txt")}
-    sharded = {p.name: p.read_text() for p in (tmp_path / "sharded").glob("*.txt")}
-    assert len(one) == 6 and sharded == one
+    def results(folder):                     # TensorFlow on two cores is not bitwise reproducible
+        return {p.name: [(o.type, o.box3d, o.score) for o in kitti.read_labels(p, need_score=True)]
+                for p in (tmp_path / folder).glob("*.txt")}
+    one, sharded = results("one"), results("sharded")
+    assert len(one) == 6 and sorted(sharded) == sorted(one)
+    for name in one:
+        assert len(sharded[name]) == len(one[name]), name
+        for (t1, b1, s1), (t2, b2, s2) in zip(one[name], sharded[name]):
+            assert t1 == t2 and np.allclose(b1, b2, atol=0.011) and s1 == pytest.approx(s2, abs=1e-4)
     bad = run("voxelnet_keras.predict", "--weights", "w", "--data-root", ".", "--split", "s", "--out", "o",
               "--shard", "3/3")
     assert bad.returncode == 2 and "I must be in 0..N-1" in bad.stderr

@@ -155,8 +155,10 @@ def main(argv=None):
     # (losses 3, score counts 4, gradient norms and their count 2, seconds 1).
     in_epoch = tf.Variable(0, dtype=tf.int64, name="micro_batches_done_in_epoch")
     partial = tf.Variable(tf.zeros(10, tf.float64), name="epoch_sums")
-    checkpoint = tf.train.Checkpoint(model=model, optimizer=optimizer, epochs_done=done, in_epoch=in_epoch,
-                                     partial=partial)
+    # Keras 3's model object gives tf.train.Checkpoint its trainable variables only: BatchNorm's moving
+    # averages are listed explicitly, or a resumed run would restart them.
+    checkpoint = tf.train.Checkpoint(model=model, statistics=[v.value for v in model.non_trainable_weights],
+                                     optimizer=optimizer, epochs_done=done, in_epoch=in_epoch, partial=partial)
     manager = tf.train.CheckpointManager(checkpoint, out / "checkpoints", max_to_keep=2)
     if manager.latest_checkpoint:
         checkpoint.restore(manager.latest_checkpoint).expect_partial()
