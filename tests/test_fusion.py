@@ -164,6 +164,13 @@ def test_paper_tables_from_real_runs(small_run, sample_classifier, sample_root, 
     from paper_tables import weights_key
     key = weights_key(small_run / "voxelnet.weights.h5")
     assert sorted(p.stem for p in (tmp_path / "voxelnet_results" / key).glob("*.txt")) == [f"{i:06d}" for i in range(6)]
+    # An interrupted prediction continues: only the frames without a result are predicted again.
+    for frame in ("000002", "000004"):
+        (tmp_path / "voxelnet_results" / key / f"{frame}.txt").unlink()
+    again = subprocess.run(proc.args, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "VoxelNet: 100%" in again.stderr and "2/2" in again.stderr
+    assert len(list((tmp_path / "voxelnet_results" / key).glob("*.txt"))) == 6
 
 
 def test_paper_tables_refuse_an_unfinished_run(small_run, sample_classifier, sample_root, tmp_path):

@@ -162,3 +162,9 @@ def test_result_scores_keep_their_ranking_near_one(tmp_path):
     kitti.write_labels(tmp_path / "000000.txt", objects)
     back = [o.score for o in kitti.read_labels(tmp_path / "000000.txt", need_score=True)]
     assert back == pytest.approx(scores, abs=1e-12) and len(set(back)) == 4
+
+
+def test_trainval_is_train_and_val_where_imagesets_has_no_such_file(sample):
+    assert not (sample.root / "ImageSets" / "trainval.txt").exists()
+    ids = sample.ids("trainval")
+    assert ids == sorted(set(sample.ids("train")) | set(sample.ids("val"))) and len(ids) == 3712 + 3769
