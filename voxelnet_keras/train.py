@@ -200,25 +200,27 @@ def main(argv=None):
         losses = tf.stack(voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config))
         return losses, score_counts(score, batch["labels"], threshold), score, regression
 
+    # what validation needs of each val frame besides its voxels, read once for the whole run
+    val_frames = [(val_source.data.calib(f), val_source.data.image_shape(f), val_source.data.labels(f))
+                  for f in val_ids]
+
     def validate():
         """Losses, score statistics, boxes per frame (before the cap) and the paper protocol's
         moderate BEV AP (R11, class-agnostic) of the detections at the config's threshold."""
         losses, val_counts, boxes, detections = [], np.zeros(4), [], []
-        frames = iter(val_ids)
+        frames = iter(val_frames)
         for batch in tf_dataset(val_source, val_ids, micro):
             loss, count, score, regression = evaluate(batch)
             losses.append(loss.numpy())
             val_counts += count.numpy()
             for s_map, r_map in zip(score.numpy(), regression.numpy()):
-                frame, kept = next(frames), {}
+                (calib, shape, _), kept = next(frames), {}
                 lidar, scores = detect(s_map, r_map, val_source.anchors, config, counts=kept)
                 boxes.append(kept["after_nms"])
-                detections.append(to_kitti_objects(lidar, scores, val_source.data.calib(frame),
-                                                   val_source.data.image_shape(frame)))
+                detections.append(to_kitti_objects(lidar, scores, calib, shape))
         val = np.mean(losses, 0)
         pos_score, neg_above = score_summary(val_counts)
-        truth = [val_source.data.labels(f) for f in val_ids]
-        ap = evaluate_frames(truth, detections, "paper")["r11"]["All"]["bev"][1]
+        ap = evaluate_frames([truth for _, _, truth in val_frames], detections, "paper")["r11"]["All"]["bev"][1]
         return {"val_loss": val[0], "val_cls_loss": val[1], "val_reg_loss": val[2], "val_pos_score": pos_score,
                 "val_neg_above": neg_above, "val_boxes_per_frame": float(np.mean(boxes)), "val_bev_ap": ap}
 
