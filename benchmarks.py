@@ -18,7 +18,8 @@ def machine():
 
 
 def result_name(result):
-    parts = [result["command"].split(".")[0], result.get("config") or result.get("arch"), result.get("precision")]
+    parts = [result["command"].split(".")[0], result.get("config") or result.get("arch"), result.get("precision"),
+             result.get("middle")]
     return "_".join(str(p) for p in parts if p)
 
 
@@ -43,8 +44,12 @@ def render(paths):
                 g = r["gflop"].get(stage)
                 lines.append(f"| {stage} | {ms:.1f} | {'' if g is None else f'{g:.1f}'} |")
             lines += ["", f"- paper: {PAPER['voxelnet_ms']} ms per frame on a {PAPER['gpu']}",
-                      f"- dense first middle layer would cost {r['gflop']['dense_first_layer_equivalent']:.0f} GFLOP; "
-                      f"the sparse one costs {r['gflop']['scatter']:.1f}",
+                      f"- end to end {r['ms']['total']:.0f} ms against a floor of {r['floor_ms']:.0f} ms "
+                      f"({r['gflop']['total']:.0f} GFLOP at the {r['matmul_peak_tflops']:.2f} TFLOP/s matrix-product "
+                      f"rate measured in the same run): **{r['ratio_to_floor']:.1f}x the floor**",
+                      f"- middle layers `{r['middle']}`: {r['gflop']['middle']:.1f} GFLOP as run "
+                      f"({r['gflop']['dense_middle_equivalent']:.0f} dense); median {r['median_active_columns']} of "
+                      f"{r['grid_columns']} columns active",
                       f"- training step, batch 1: {r.get('train_step_ms_batch1', float('nan')):.0f} ms",
                       f"- input pipeline on one core: {r['pipeline_frames_per_s']['one_core']:.1f} frames/s",
                       f"- peak resident memory: {r['peak_memory_mb']:.0f} MB",

@@ -93,3 +93,95 @@ def test_batchnorm_frame_statistics_at_inference_leave_the_averages_alone():
     np.testing.assert_allclose(moving(x, training=False).numpy(),
                                (x.numpy() - moving.moving_mean.numpy()) / np.sqrt(moving.moving_var.numpy() + 1e-3),
                                rtol=1e-5, atol=1e-5)
+
+
+def _dense_and_sparse(config_name, precision):
+    """Two VoxelNets with the same weights, middle layers dense and sparse."""
+    import keras
+    from voxelnet_keras.model import build_model
+    keras.mixed_precision.set_dtype_policy(precision)
+    models = {}
+    for mode in ("dense", "sparse"):
+        config = load_config(config_name)
+        config["middle"] = mode
+        models[mode] = build_model(config)
+    models["sparse"].set_weights(models["dense"].get_weights())
+    return config, models
+
+
+@pytest.mark.parametrize("frame", ["000000", "000001"])
+def test_sparse_middle_layers_equal_dense(sample_root, frame):
+    """Exact in float64: scores, boxes' regression, loss, and every kernel's gradient (training
+    mode: batch statistics) on real frames; the background columns never stored agree too."""
+    import keras
+    from voxelnet_keras.data import FrameSource
+    try:
+        config, models = _dense_and_sparse("small", "float64")
+        example = FrameSource(sample_root, config).example(frame)
+        inputs = {k: tf.constant(example[k][None]) for k in ("features", "coords", "num_points")}
+        out = {}
+        for mode, model in models.items():
+            with tf.GradientTape() as tape:
+                score, regression = model(inputs, training=True)
+                loss = voxelnet_loss(score, regression, tf.constant(example["labels"][None]),
+                                     tf.constant(example["residuals"][None]), config)[0]
+            kernels = [v for v in model.trainable_weights if "kernel" in v.path]
+            out[mode] = (score.numpy(), regression.numpy(), loss.numpy(), tape.gradient(loss, kernels))
+    finally:
+        keras.mixed_precision.set_dtype_policy("float32")
+    (s_d, r_d, l_d, g_d), (s_s, r_s, l_s, g_s) = out["dense"], out["sparse"]
+    np.testing.assert_allclose(s_s, s_d, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(r_s, r_d, rtol=1e-6, atol=1e-6)
+    assert l_s == pytest.approx(l_d, rel=1e-9)
+    assert len(g_d) == len(g_s) >= 8
+    for a, b in zip(g_s, g_d):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-6, atol=1e-9 * np.abs(b.numpy()).max())
+
+
+def test_sparse_middle_layers_agree_with_dense_in_bf16_at_paper_grid(sample_root):
+    """At the paper grid in bf16 (inference): the folded grid the RPN reads agrees to bf16 rounding."""
+    import keras
+    from voxelnet_keras.data import FrameSource
+    try:
+        config, models = _dense_and_sparse("paper", "mixed_bfloat16")
+        example = FrameSource(sample_root, config).example("000001")
+        grids = {}
+        for mode, model in models.items():
+            point_mask = tf.range(example["features"].shape[1])[None, None] < example["num_points"][None, :, None]
+            voxels = model.feature_net(tf.constant(example["features"][None]), point_mask)
+            grids[mode] = model.middle(tf.cast(voxels, "bfloat16"), tf.constant(example["coords"][None]),
+                                       tf.constant(example["num_points"][None] > 0)).numpy().astype(np.float32)
+    finally:
+        keras.mixed_precision.set_dtype_policy("float32")
+    dense, sparse = grids["dense"], grids["sparse"]
+    assert dense.shape == sparse.shape == (1, 400, 352, 128)
+    assert np.abs(sparse - dense).max() <= 2 ** -7 * np.abs(dense).max()        # bf16: 8 significant bits
+    assert np.mean(np.abs(sparse - dense)) < 1e-3 * np.abs(dense).mean() + 1e-3
+
+
+def test_active_columns_cover_every_cell_that_differs_from_the_background():
+    """Brute force: the three middle layers' dense output equals the background everywhere
+    outside the active columns (random voxels on a tiny grid, one near the edge)."""
+    from voxelnet_keras.columns import active_columns
+    from voxelnet_keras.model import MiddleLayers
+    rng = np.random.default_rng(3)
+    grid = (10, 12, 14)
+    flat = rng.choice(np.prod(grid), 6, replace=False)
+    coords = np.stack(np.unravel_index(flat, grid), -1).astype(np.int32)
+    coords[0] = (4, 0, 13)                                                   # a corner voxel
+    coords, mask = tf.constant(coords[None]), tf.constant(np.ones((1, 6), bool))
+    features = tf.constant(rng.normal(size=(1, 6, 8)), tf.float32)
+    middle = MiddleLayers([4, 4, 4], grid, mode="dense")
+    dense = middle(features, coords, mask).numpy()[0]                         # (H, W, D * C)
+    columns = active_columns(coords, mask, grid[1:], reach=3, border=2)
+    stored = np.zeros(grid[1:], bool)
+    stored[columns.index.numpy()[:, 1], columns.index.numpy()[:, 2]] = True
+    background = dense[~stored]
+    assert len(background) > 0 and np.allclose(background, background[0], atol=1e-6)
+    # and the active set is not everything: cells far from voxels and edges are left out
+    assert stored.mean() < 1
+    neighbours = columns.neighbours.numpy()
+    n = len(columns.index)
+    assert neighbours.shape == (n, 9) and (neighbours[:, 4] == np.arange(n)).all()   # the centre is itself
+    corner = np.flatnonzero((columns.index.numpy()[:, 1:] == (0, 0)).all(1))[0]
+    assert (neighbours[corner, [0, 1, 2, 3, 6]] == n + 1).all()                     # zero padding off the grid

@@ -16,15 +16,16 @@ import numpy as np
 import kitti
 from kitti.io import write_text_atomic
 
-STAGES = ("load", "fov", "voxelize", "vfe", "scatter", "middle", "rpn", "postprocess", "total")
+STAGES = ("load", "fov", "voxelize", "vfe", "middle", "rpn", "postprocess", "total")
 
 
 def conv_gflop(positions, k, cin, cout):
     return 2 * positions * k * cin * cout / 1e9
 
 
-def gflop_per_stage(config, n_points, n_voxels):
-    """Multiply-adds x 2 of what the network computes (the sparse first layer as run, not dense)."""
+def gflop_per_stage(config, n_points, n_voxels, n_columns):
+    """Multiply-adds x 2 of what the network computes as it runs: the first middle layer on the
+    voxels, the other two on `n_columns` active columns (sparse) or the whole grid (dense)."""
     from .config import grid_shape
     D, H, W = grid_shape(config)
     vfe = config["vfe_channels"]
@@ -35,8 +36,11 @@ def gflop_per_stage(config, n_points, n_voxels):
     d1 = (D + 2 - 3) // 2 + 1
     d2 = d1 - 2
     d3 = (d2 + 2 - 3) // 2 + 1
-    g_scatter = 2 * n_voxels * vfe[-1] * 27 * m[0] / 1e9
-    g_middle = conv_gflop(d2 * H * W, 27, m[0], m[1]) + conv_gflop(d3 * H * W, 27, m[1], m[2])
+    g_first = 2 * n_voxels * vfe[-1] * 27 * m[0] / 1e9
+    dense_rest = conv_gflop(d2 * H * W, 27, m[0], m[1]) + conv_gflop(d3 * H * W, 27, m[1], m[2])
+    # sparse: one (9 D C) x (D' F) matmul per stored column and layer (columns.py)
+    sparse_rest = (2 * n_columns * 9 * d1 * m[0] * d2 * m[1] + 2 * n_columns * 9 * d2 * m[1] * d3 * m[2]) / 1e9
+    g_middle = g_first + (sparse_rest if config.get("middle", "dense") == "sparse" else dense_rest)
     g_rpn, h, w, cin = 0.0, H, W, d3 * m[2]
     ups = []
     for c, n in config["rpn"]["blocks"]:
@@ -50,9 +54,23 @@ def gflop_per_stage(config, n_points, n_voxels):
     g_rpn += sum(2 * hh * ww * c * up * (H2 // hh) ** 2 / 1e9 for hh, ww, c in ups[1:])
     anchors = len(config["anchor"]["yaws_deg"])
     g_rpn += 2 * H2 * W2 * 3 * up * 8 * anchors / 1e9
-    dense_first = conv_gflop(d1 * H * W, 27, vfe[-1], m[0])
-    return {"vfe": g_vfe, "scatter": g_scatter, "middle": g_middle, "rpn": g_rpn,
-            "total": g_vfe + g_scatter + g_middle + g_rpn, "dense_first_layer_equivalent": dense_first}
+    dense_middle = conv_gflop(d1 * H * W, 27, vfe[-1], m[0]) + dense_rest
+    return {"vfe": g_vfe, "middle": g_middle, "rpn": g_rpn, "total": g_vfe + g_middle + g_rpn,
+            "dense_middle_equivalent": dense_middle}
+
+
+def matmul_peak_tflops(precision, n=4096, repeats=5):
+    """The machine's matrix-product rate in the compute precision, measured now: the floor."""
+    from .backend import tf
+    dtype = {"fp32": tf.float32, "bf16": tf.bfloat16, "fp16": tf.float16}[precision]
+    a = tf.random.normal((n, n), dtype=tf.float32)
+    a, b = tf.cast(a, dtype), tf.cast(tf.transpose(a), dtype)
+    product = tf.function(lambda a, b: tf.reduce_sum(tf.cast(tf.matmul(a, b)[:1, :1], tf.float32)))
+    product(a, b).numpy()
+    s = time.perf_counter()
+    for _ in range(repeats):
+        product(a, b).numpy()
+    return 2 * n ** 3 * repeats / (time.perf_counter() - s) / 1e12
 
 
 def time_inference(config, weights, data, ids, precision, repeats):
@@ -79,15 +97,8 @@ def time_inference(config, weights, data, ids, precision, repeats):
         return tf.cast(features, model.compute_dtype)
 
     @tf.function(reduce_retracing=True)
-    def scatter(voxel_features, coords, num_points):
-        return model.middle.first(voxel_features, coords, num_points > 0, training=False)
-
-    @tf.function
-    def middle(x):
-        for conv in model.middle.rest:
-            x = conv(x, training=False)
-        b, d, h, w, c = (tf.shape(x)[i] for i in range(5))
-        return tf.reshape(tf.transpose(x, [0, 2, 3, 1, 4]), [b, h, w, x.shape[1] * x.shape[4]])
+    def middle(voxel_features, coords, num_points):
+        return model.middle(voxel_features, coords, num_points > 0, training=False)
 
     @tf.function
     def rpn(x):
@@ -113,11 +124,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
             vf.numpy()
             t["vfe"] = time.perf_counter() - s
             s = time.perf_counter()
-            grid = scatter(vf, inputs["coords"], inputs["num_points"])
-            grid.numpy()
-            t["scatter"] = time.perf_counter() - s
-            s = time.perf_counter()
-            folded = middle(grid)
+            folded = middle(vf, inputs["coords"], inputs["num_points"])
             folded.numpy()
             t["middle"] = time.perf_counter() - s
             s = time.perf_counter()
@@ -130,7 +137,8 @@ def time_inference(config, weights, data, ids, precision, repeats):
             t["postprocess"] = time.perf_counter() - s
             t["total"] = sum(t.values())
             rows.append(t)
-            sizes.append((len(points), int(v["num_points"].sum()), len(v["coords"])))
+            columns = len(model.middle.columns(inputs["coords"], inputs["num_points"] > 0).index)
+            sizes.append((len(points), int(v["num_points"].sum()), len(v["coords"]), columns))
     warm = rows[1:] if len(rows) > 1 else rows
     ms = {s: 1000 * float(np.median([r[s] for r in warm])) for s in STAGES}
     return ms, sizes, model
@@ -196,21 +204,29 @@ def main(argv=None):
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", default="sample", help="ImageSets name or a file of frame ids")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="bf16", help="compute precision")
+    p.add_argument("--middle", choices=["dense", "sparse"], help="middle layers (default: the config's)")
     p.add_argument("--weights", help="trained weights (default: a freshly initialised model; the cost is the same)")
     p.add_argument("--repeats", type=int, default=2, help="runs of each frame")
     p.add_argument("--no-train-step", action="store_true", help="skip timing a training step")
     p.add_argument("--json", required=True, help="write the figures here")
     args = p.parse_args(argv)
-    from .config import load_config
+    from .config import grid_shape, load_config
     config = load_config(args.config)
+    if args.middle:
+        config["middle"] = args.middle
     data = kitti.Dataset(args.data_root)
     ids = data.ids(args.split)
     ms, sizes, _ = time_inference(config, args.weights, data, ids, args.precision, args.repeats)
-    points, real, voxels = (int(np.median([s[i] for s in sizes])) for i in range(3))
+    points, real, voxels, columns = (int(np.median([s[i] for s in sizes])) for i in range(4))
+    gflop = gflop_per_stage(config, real, voxels, columns)
+    peak = matmul_peak_tflops(args.precision)
+    floor_ms = gflop["total"] / peak
     result = {"command": "voxelnet_keras.bench", "config": args.config, "precision": args.precision,
-              "frames": len(ids), "repeats": args.repeats, "ms": ms,
-              "gflop": gflop_per_stage(config, real, voxels),
-              "median_points_in_view": points, "median_voxels": voxels}
+              "middle": config.get("middle", "dense"), "frames": len(ids), "repeats": args.repeats, "ms": ms,
+              "gflop": gflop, "matmul_peak_tflops": peak, "floor_ms": floor_ms,
+              "ratio_to_floor": ms["total"] / floor_ms,
+              "median_points_in_view": points, "median_voxels": voxels, "median_active_columns": columns,
+              "grid_columns": int(np.prod(grid_shape(config)[1:]))}
     if not args.no_train_step:
         result["train_step_ms_batch1"] = time_training_step(config, data, ids, args.precision)
     result["pipeline_frames_per_s"] = {"one_core": pipeline_one_core(args.config, data.root, args.split, 30)}

@@ -18,7 +18,7 @@ def matmul_kernel_gradients_needed():
 
 
 class BatchNorm(layers.Layer):
-    """BatchNorm over the last axis, statistics in float32 over every other axis (for the VFE, a
+    """BatchNorm over the last axis, statistics in float32 (float64 for float64 input) over every other axis (for the VFE, a
     flat list of real points, so padding never enters them).
 
     Training normalises by the batch's statistics and updates the moving averages. Inference
@@ -39,18 +39,58 @@ class BatchNorm(layers.Layer):
         self.moving_mean = self.add_weight(shape=(c,), initializer="zeros", trainable=False, name="moving_mean")
         self.moving_var = self.add_weight(shape=(c,), initializer="ones", trainable=False, name="moving_var")
 
-    def call(self, x, training=False):
-        x32 = tf.cast(x, tf.float32)
-        if training or self.inference_statistics == "frame":
-            mean, var = tf.nn.moments(x32, axes=list(range(len(x.shape) - 1)))
+    def call(self, x, training=False, background=None, background_count=None):
+        """Normalised `x`. With `background` (rows standing for `background_count` copies each,
+        the cells a sparse grid does not store), the statistics count those copies too and the
+        normalised background comes back beside x: (y, y_background)."""
+        if background is None and x.dtype != tf.float64:
+            return self.fused(x, training)
+        stats = tf.float64 if x.dtype == tf.float64 else tf.float32      # float64 for exactness checks
+        x32 = tf.cast(x, stats)
+        axes = list(range(len(x.shape) - 1))
+        if background is not None:
+            bg32 = tf.cast(background, stats)
+            bg_axes = list(range(len(background.shape) - 1))
+            count = tf.cast(background_count, stats)
+        if not (training or self.inference_statistics == "frame"):
+            mean, var = tf.cast(self.moving_mean, stats), tf.cast(self.moving_var, stats)
+        elif background is None:
+            mean, var = tf.nn.moments(x32, axes=axes)
         else:
-            mean, var = tf.cast(self.moving_mean, tf.float32), tf.cast(self.moving_var, tf.float32)
+            n = tf.cast(tf.size(x32) // x.shape[-1], stats) + count * tf.cast(
+                tf.size(bg32) // background.shape[-1], stats)
+            mean = (tf.reduce_sum(x32, axes) + count * tf.reduce_sum(bg32, bg_axes)) / n
+            var = (tf.reduce_sum(tf.square(x32 - mean), axes) +
+                   count * tf.reduce_sum(tf.square(bg32 - mean), bg_axes)) / n
         if training:
-            self.moving_mean.assign(self.momentum * tf.cast(self.moving_mean, tf.float32) + (1 - self.momentum) * mean)
-            self.moving_var.assign(self.momentum * tf.cast(self.moving_var, tf.float32) + (1 - self.momentum) * var)
+            for average, value in ((self.moving_mean, mean), (self.moving_var, var)):
+                average.assign(tf.cast(self.momentum * tf.cast(average, stats) + (1 - self.momentum) * value, average.dtype))
+        scale = tf.math.rsqrt(var + self.epsilon) * tf.cast(self.gamma, stats)
+        shift = tf.cast(self.beta, stats) - mean * scale
+        y = tf.cast(x32 * scale + shift, x.dtype)
+        if background is None:
+            return y
+        return y, tf.cast(bg32 * scale + shift, background.dtype)
+
+    def fused(self, x, training):
+        """The same through TensorFlow's fused kernel (float32 statistics of bf16/fp16 input in
+        one pass; a fifth of the time of the composed ops on the RPN's maps): x as (1, 1, n, C)."""
+        shape = tf.shape(x)
+        flat = tf.reshape(x, [1, 1, -1, x.shape[-1]])
         gamma, beta = tf.cast(self.gamma, tf.float32), tf.cast(self.beta, tf.float32)
-        y = (x32 - mean) * tf.math.rsqrt(var + self.epsilon) * gamma + beta
-        return tf.cast(y, x.dtype)
+        if training or self.inference_statistics == "frame":
+            y, mean, var = tf.compat.v1.nn.fused_batch_norm(flat, gamma, beta, epsilon=self.epsilon, is_training=True)
+            if training:
+                n = tf.cast(tf.shape(flat)[2], tf.float32)
+                var = var * (n - 1) / tf.maximum(n, 2.0)     # the kernel returns the unbiased variance
+                for average, value in ((self.moving_mean, mean), (self.moving_var, var)):
+                    average.assign(tf.cast(self.momentum * tf.cast(average, tf.float32) + (1 - self.momentum) * value,
+                                           average.dtype))
+        else:
+            y, _, _ = tf.compat.v1.nn.fused_batch_norm(flat, gamma, beta, tf.cast(self.moving_mean, tf.float32),
+                                                       tf.cast(self.moving_var, tf.float32), epsilon=self.epsilon,
+                                                       is_training=False)
+        return tf.reshape(y, shape)
 
 
 class VFE(layers.Layer):
@@ -139,10 +179,45 @@ class ConvBNReLU(layers.Layer):
         self.kernel = self.add_weight(shape=(3,) * rank + (input_shape[-1], self.filters),
                                       initializer="he_normal", name="kernel")
 
-    def call(self, x, training=False):
+    def call(self, x, training=False, background=None, columns=None):
+        """Dense: x (B, [D,] H, W, C). On active columns (columns.py, 3D, stride and padding 1 in
+        y and x): x (N, D, C) stored columns and their `background` (D, C) -> both, convolved."""
+        if columns is not None:
+            return self.call_columns(x, background, columns, training)
         pads = [[0, 0], *[[p, p] for p in self.padding], [0, 0]]
         y = _conv_nd(tf.pad(x, pads), tf.cast(self.kernel, x.dtype), self.strides, self.matmul_gradient)
         return tf.nn.relu(self.bn(y, training=training))
+
+    def call_columns(self, x, background, columns, training):
+        """Each output column gathers its 9 neighbour columns (stored, background or zero
+        padding), all depths: one matmul with the kernel laid out along depth (`depth_kernel`)
+        gives every output depth. The background goes through the same arithmetic."""
+        if self.strides[1:] != (1, 1) or self.padding[1:] != (1, 1):
+            raise ValueError("active columns need stride 1 and padding 1 in y and x")
+        depth, channels = x.shape[1], x.shape[2]
+        rows = tf.concat([x, background[None], tf.zeros_like(background)[None]], 0)    # (N + 2, D, C)
+        kernel = self.depth_kernel(depth, x.dtype)
+
+        def convolve(neighbours):
+            window = tf.reshape(tf.gather(rows, neighbours), [-1, 9 * depth * channels])
+            return tf.reshape(tf.matmul(window, kernel), [-1, kernel.shape[1] // self.filters, self.filters])
+
+        n = tf.shape(x)[0]
+        y, y_background = self.bn(convolve(columns.neighbours), training=training,
+                                  background=convolve(tf.fill([1, 9], n))[0],
+                                  background_count=columns.background_count)
+        return tf.nn.relu(y), tf.nn.relu(y_background)
+
+    def depth_kernel(self, depth, dtype):
+        """The 3 x 3 x 3 kernel as a (9 * D * C, D' * F) matrix: output depth d takes kernel
+        depth k from input depth d * stride + k - pad (zero where that is padding)."""
+        stride, pad = self.strides[0], self.padding[0]
+        out_depth = (depth + 2 * pad - 3) // stride + 1
+        kernel = tf.transpose(tf.cast(self.kernel, dtype), [1, 2, 0, 3, 4])             # (ky, kx, kz, C, F)
+        padded = depth + 2 * pad
+        per_output = [tf.pad(kernel, [[0, 0], [0, 0], [d * stride, padded - 3 - d * stride], [0, 0], [0, 0]])
+                      [:, :, pad:pad + depth] for d in range(out_depth)]
+        return tf.reshape(tf.stack(per_output, -2), [9 * depth * kernel.shape[3], out_depth * self.filters])
 
 
 class PatchDeconvBNReLU(layers.Layer):
@@ -188,15 +263,30 @@ class SparseConv3DBNReLU(layers.Layer):
                                 tf.concat([tf.shape(out)[:3], [1]], 0))
         return tf.concat([batch, out], -1), valid
 
-    def call(self, features, coords, voxel_mask, training=False):
-        return tf.nn.relu(self.bn(self.convolve(features, coords, voxel_mask), training=training))
+    def call(self, features, coords, voxel_mask, training=False, columns=None):
+        """Dense (B, D', H, W, cout); or on active columns (columns.py): the stored columns
+        (N, D', cout) and the background (D', cout)."""
+        if columns is None:
+            return tf.nn.relu(self.bn(self.convolve(features, coords, voxel_mask), training=training))
+        depth = self.out_grid[0]
+        index, contrib = self.contributions(features, coords, voxel_mask)
+        column = tf.gather_nd(columns.cell_map, tf.gather(index, [0, 2, 3], axis=1))
+        x = tf.math.unsorted_segment_sum(contrib, column * depth + index[:, 1], tf.shape(columns.index)[0] * depth)
+        x = tf.reshape(x, [-1, depth, self.filters])
+        y, y_background = self.bn(x, training=training, background=tf.zeros([depth, self.filters], x.dtype),
+                                  background_count=columns.background_count)
+        return tf.nn.relu(y), tf.nn.relu(y_background)
 
-    def convolve(self, features, coords, voxel_mask):
-        """The convolution alone: (B, K, cin) voxel features -> dense (B, D', H, W, cout)."""
+    def contributions(self, features, coords, voxel_mask):
+        """Each voxel's feature @ W[k] and the output cell [b, z, y, x] it adds to (kept ones)."""
         cin = features.shape[-1]
         kernel = tf.cast(tf.reshape(tf.transpose(self.kernel, [3, 0, 1, 2, 4]), [cin, 27 * self.filters]),
                          features.dtype)
         contrib = tf.reshape(tf.matmul(features, kernel), tf.concat([tf.shape(features)[:2], [27, self.filters]], 0))
         index, valid = self.scatter_indices(coords, voxel_mask)
+        return tf.boolean_mask(index, valid), tf.boolean_mask(contrib, valid)
+
+    def convolve(self, features, coords, voxel_mask):
+        """The convolution alone: (B, K, cin) voxel features -> dense (B, D', H, W, cout)."""
         shape = tf.concat([[tf.shape(features)[0]], self.out_grid, [self.filters]], 0)
-        return tf.scatter_nd(tf.boolean_mask(index, valid), tf.boolean_mask(contrib, valid), shape)
+        return tf.scatter_nd(*self.contributions(features, coords, voxel_mask), shape)

@@ -5,6 +5,7 @@ from .backend import tf
 import keras
 from keras import layers
 
+from .columns import active_columns, to_dense
 from .config import grid_shape
 from .layers import VFE, BatchNorm, ConvBNReLU, PatchDeconvBNReLU, SparseConv3DBNReLU
 
@@ -37,21 +38,39 @@ class FeatureNet(layers.Layer):
 
 class MiddleLayers(layers.Layer):
     """Conv3D(128, 64, 3, (2,1,1), (1,1,1)); Conv3D(64, 64, 3, 1, (0,1,1)); Conv3D(64, 64, 3,
-    (2,1,1), (1,1,1)); each + BN + ReLU; then (D, C) folded into channels (2.1.2)."""
+    (2,1,1), (1,1,1)); each + BN + ReLU; then (D, C) folded into channels (2.1.2).
 
-    def __init__(self, channels, grid, bn_statistics="frame", **kwargs):
+    `mode` "sparse" computes them on the active columns only (columns.py: exact, the same
+    weights), "dense" on the whole grid."""
+
+    def __init__(self, channels, grid, bn_statistics="frame", mode="sparse", **kwargs):
         super().__init__(**kwargs)
+        if mode not in ("dense", "sparse"):
+            raise ValueError(f"middle layers are 'dense' or 'sparse', not {mode!r}")
+        self.mode = mode
         self.first = SparseConv3DBNReLU(channels[0], grid, bn_statistics=bn_statistics)
         self.rest = [ConvBNReLU(channels[1], (1, 1, 1), (0, 1, 1), bn_statistics),
                      ConvBNReLU(channels[2], (2, 1, 1), (1, 1, 1), bn_statistics)]
 
     def call(self, voxel_features, coords, voxel_mask, training=False):
+        if self.mode == "sparse":
+            columns = self.columns(coords, voxel_mask)
+            x, background = self.first(voxel_features, coords, voxel_mask, training=training, columns=columns)
+            for conv in self.rest:
+                x, background = conv(x, training=training, background=background, columns=columns)
+            return to_dense(x, background, columns)
         x = self.first(voxel_features, coords, voxel_mask, training=training)
         for conv in self.rest:
             x = conv(x, training=training)
         b, d, h, w, c = (tf.shape(x)[i] for i in range(5))
         x = tf.transpose(x, [0, 2, 3, 1, 4])                               # (B, H, W, D, C)
         return tf.reshape(x, [b, h, w, x.shape[3] * x.shape[4]])
+
+    def columns(self, coords, voxel_mask):
+        """The active columns: a cell differs from the background within one cell per layer of
+        a voxel, and within one cell per padded layer of the edge (the first layer scatters exactly)."""
+        return active_columns(coords, voxel_mask, self.first.out_grid[1:], reach=1 + len(self.rest),
+                              border=len(self.rest))
 
 
 class RPN(layers.Layer):
@@ -90,7 +109,8 @@ class VoxelNet(keras.Model):
         # BatchNorm statistics at inference and validation: each frame's own or the moving averages
         bn = config["inference"].get("batchnorm", "frame")        # run configs of older code lack it
         self.feature_net = FeatureNet(config["vfe_channels"], bn)
-        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn)
+        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn,
+                                   config.get("middle", "dense"))   # run configs of older code lack it
         self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell, bn)
 
     def call(self, inputs, training=False):
