@@ -134,8 +134,9 @@ def test_sparse_middle_layers_equal_dense(sample_root, frame):
     np.testing.assert_allclose(r_s, r_d, rtol=1e-6, atol=1e-6)
     assert l_s == pytest.approx(l_d, rel=1e-9)
     assert len(g_d) == len(g_s) >= 8
-    for a, b in zip(g_s, g_d):
-        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-6, atol=1e-9 * np.abs(b.numpy()).max())
+    for a, b in zip(g_s, g_d):       # the VFE stays float32 (its reductions' order varies run to run)
+        scale = (1e-9 if b.dtype == tf.float64 else 1e-5) * np.abs(b.numpy()).max()
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-6, atol=scale)
 
 
 def test_sparse_middle_layers_agree_with_dense_in_bf16_at_paper_grid(sample_root):

@@ -145,11 +145,12 @@ def test_empty_cloud_gives_zero_detections(small_run):
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(sample_root, tmp_path):
-    # From epoch 2 the learning rate is absurd: the weights blow up and the loss turns non-finite.
+    # From epoch 2 the learning rate is absurd: the float32 weights overflow and the loss turns
+    # non-finite (BatchNorm renormalises merely huge weights, so the rate must reach float32's range).
     config = tmp_path / "explode.json"
     config.write_text(json.dumps({"base": "small", "name": "explode",
                                   "train": {"epochs": 3, "lr_drop_epoch": 1,
-                                            "learning_rate_after_drop": 1e12}}))
+                                            "learning_rate_after_drop": 1e38}}))
     proc = run("voxelnet_keras.train", "--config", str(config), "--data-root", str(sample_root), "--split", "sample",
                "--out", str(tmp_path / "run"), "--epochs", "3", "--batch-size", "2", "--no-augment")
     assert proc.returncode != 0 and "loss became" in proc.stderr and "epoch 2" in proc.stderr

@@ -13,7 +13,12 @@ def _import_quietly():
     try:
         import tensorflow as tf
         import keras  # noqa: F401
-        tf.constant(0)                    # the first op starts the runtime and prints its notices
+        split = int(os.environ.get("VOXELNET_CPU_DEVICES", "0"))    # logical CPU devices (train --cpu-replicas)
+        if split > 1:
+            cpu = tf.config.list_physical_devices("CPU")[0]
+            tf.config.set_logical_device_configuration(cpu, [tf.config.LogicalDeviceConfiguration()] * split)
+        if "TF_CONFIG" not in os.environ:      # a multi-worker strategy must start the runtime itself
+            tf.constant(0)                    # the first op starts the runtime and prints its notices
     finally:
         os.dup2(saved, 2)
         os.close(saved)

@@ -40,8 +40,8 @@ def active_columns(coords, voxel_mask, grid_hw, reach, border):
 
 
 def to_dense(values, background, columns):
-    """(N, D, C) stored columns and the (D, C) background -> the grid folded to (B, H, W, D * C)."""
+    """(N, D, C) stored columns and the (D, C) background -> the grid folded to (B, H, W, D * C):
+    every cell gathers its row (the background's for the columns not stored)."""
     d, c = values.shape[1], values.shape[2]
-    B, H, W = (tf.shape(columns.cell_map)[i] for i in range(3))
-    grid = tf.broadcast_to(tf.reshape(background, [1, 1, 1, d * c]), [B, H, W, d * c])
-    return tf.tensor_scatter_nd_update(grid, columns.index, tf.reshape(values, [-1, d * c]))
+    rows = tf.concat([tf.reshape(values, [-1, d * c]), tf.reshape(background, [1, d * c])], 0)
+    return tf.gather(rows, columns.cell_map)

@@ -58,13 +58,31 @@ SIGNATURE = {"features": ((None, None, 7), "float32"), "coords": ((None, 3), "in
              "num_points": ((None,), "int32"), "labels": ((None,), "int8"), "residuals": ((None, 7), "float32")}
 
 
-def tf_dataset(source, ids, batch_size, shuffle=False, epoch=0, skip=0):
+def epoch_order(n, seed, epoch, shuffle, step_frames=1, skip_steps=0, worker=0, workers=1, whole_steps=False):
+    """The frame indices one worker reads in an epoch: the (seed, epoch) permutation (or 0..n-1),
+    less the `skip_steps` steps already done (a resumed epoch). Each step takes `step_frames`
+    frames from every worker, each worker its own slice of the step; with `whole_steps` (more
+    than one replica: each needs a frame) the frames that would leave the last step short are
+    left out."""
+    order = np.random.default_rng([seed, epoch]).permutation(n) if shuffle else np.arange(n)
+    per_step = step_frames * workers
+    if whole_steps:
+        order = order[:n // per_step * per_step]
+    steps = -(-len(order) // per_step)
+    padded = np.full(steps * per_step, -1)
+    padded[:len(order)] = order
+    mine = padded.reshape(steps, workers, step_frames)[skip_steps:, worker].ravel()
+    return mine[mine >= 0]
+
+
+def tf_dataset(source, ids, batch_size, shuffle=False, epoch=0, skip=0, order=None):
     """tf.data pipeline over `ids`; voxel counts are padded per batch (padding has 0 points).
-    The order is seeded by (seed, epoch); `skip` leaves out its first frames (a resumed epoch)."""
+    The order is seeded by (seed, epoch); `skip` leaves out its first frames (a resumed epoch);
+    `order` (indices into ids, from `epoch_order`) replaces both."""
     from .backend import tf
     T = source.config["max_points_per_voxel"]
-    order = np.random.default_rng([source.seed, epoch]).permutation(len(ids)) if shuffle else np.arange(len(ids))
-    order = order[skip:]
+    if order is None:
+        order = epoch_order(len(ids), source.seed, epoch, shuffle)[skip:]
 
     def generate():
         for i in order:

@@ -36,8 +36,11 @@ class BatchNorm(layers.Layer):
         c = input_shape[-1]
         self.gamma = self.add_weight(shape=(c,), initializer="ones", name="gamma")
         self.beta = self.add_weight(shape=(c,), initializer="zeros", name="beta")
-        self.moving_mean = self.add_weight(shape=(c,), initializer="zeros", trainable=False, name="moving_mean")
-        self.moving_var = self.add_weight(shape=(c,), initializer="ones", trainable=False, name="moving_var")
+        # under tf.distribute each replica updates them from its own frame; the copies keep the mean
+        self.moving_mean = self.add_weight(shape=(c,), initializer="zeros", trainable=False, name="moving_mean",
+                                           aggregation="mean")
+        self.moving_var = self.add_weight(shape=(c,), initializer="ones", trainable=False, name="moving_var",
+                                          aggregation="mean")
 
     def call(self, x, training=False, background=None, background_count=None):
         """Normalised `x`. With `background` (rows standing for `background_count` copies each,

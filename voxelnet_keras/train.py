@@ -2,7 +2,7 @@
 
 python -m voxelnet_keras.train --config paper --data-root R --split train [--val-split val]
     --out RUN [--epochs N] [--batch-size B] [--accum-steps A] [--no-augment]
-    [--precision fp32|bf16|fp16] [--seed S] [--checkpoint-every N]
+    [--precision fp32|bf16|fp16] [--seed S] [--checkpoint-every N] [--strategy default|mirrored|multiworker]
 
 Rerunning the same command with the same --out resumes from the last checkpoint: the end of an
 epoch, or a step checkpoint inside one (the epoch's seeded order then skips the steps done).
@@ -54,6 +54,13 @@ def parse_args(argv=None):
                    help="auto: bf16 on GPUs that have it, fp16 with loss scaling on older ones, fp32 on a CPU")
     p.add_argument("--seed", type=int, default=0, help="seed of the weights, the frame order and the augmentation")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with another config")
+    p.add_argument("--strategy", choices=["default", "mirrored", "multiworker"], default="default",
+                   help="tf.distribute: one device; MirroredStrategy over this machine's GPUs; or "
+                        "MultiWorkerMirroredStrategy across the machines in TF_CONFIG. The effective batch "
+                        "stays --batch-size: replicas x micro-batches x accumulation")
+    p.add_argument("--cpu-replicas", type=int, default=0, metavar="N",
+                   help="with --strategy mirrored and no GPU: mirror over N logical CPU devices (checks the "
+                        "wiring; no faster)")
     return p.parse_args(argv)
 
 
@@ -72,14 +79,18 @@ def make_optimizer(keras, train_cfg):
                                 global_clipnorm=train_cfg["clipnorm"])
 
 
-def batch_plan(train_cfg, batch_size, accum_steps):
-    """(micro-batch, accumulation steps): the effective batch (default the config's, 16) split
-    into `accum_steps` micro-batches (default: micro-batches of one frame)."""
+def batch_plan(train_cfg, batch_size, accum_steps, replicas=1):
+    """(micro-batch, accumulation steps) of each replica: the effective batch (default the
+    config's, 16) split over `replicas`, and each replica's share into `accum_steps`
+    micro-batches (default: micro-batches of one frame)."""
     effective = batch_size or train_cfg["batch_size"]
-    accum = accum_steps or effective
-    if effective % accum:
-        fail(f"--batch-size {effective} is not a multiple of --accum-steps {accum}")
-    return effective // accum, accum
+    if effective % replicas:
+        fail(f"--batch-size {effective} is not a multiple of the {replicas} replicas")
+    per_replica = effective // replicas
+    accum = accum_steps or per_replica
+    if per_replica % accum:
+        fail(f"--batch-size {effective} over {replicas} replica(s) is not a multiple of --accum-steps {accum}")
+    return per_replica // accum, accum
 
 
 def check_frames(data, split):
@@ -111,12 +122,17 @@ def score_summary(counts):
 
 def main(argv=None):
     args = parse_args(argv)
+    if args.cpu_replicas:
+        if "voxelnet_keras.backend" in sys.modules:
+            fail("--cpu-replicas must be set before TensorFlow starts: run it as its own command")
+        os.environ["VOXELNET_CPU_DEVICES"] = str(args.cpu_replicas)
     import numpy as np
     from .backend import tf
     import keras
 
     from .config import load_config
-    from .data import FrameSource, tf_dataset
+    from .data import FrameSource, epoch_order, tf_dataset
+    from .distribute import is_chief, make_strategy, worker
     from .loss import voxelnet_loss
     from kitti.eval import evaluate_frames
     from .model import build_model
@@ -134,61 +150,82 @@ def main(argv=None):
     except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
         fail(err)
     precision = set_precision(args.precision)
+    try:
+        strategy = make_strategy(args.strategy)
+    except ValueError as err:
+        fail(err)
+    replicas = strategy.num_replicas_in_sync
+    worker_index, workers = worker(strategy)
+    chief = is_chief(strategy)
     train_cfg = dict(config["train"])
     epochs = args.epochs or train_cfg["epochs"]
-    micro, accum = batch_plan(train_cfg, args.batch_size, args.accum_steps)
+    micro, accum = batch_plan(train_cfg, args.batch_size, args.accum_steps, replicas)
     record = {"config": config, "data_root": str(Path(args.data_root).resolve()), "split": args.split,
-              "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum,
+              "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum, "replicas": replicas,
               "augment": not args.no_augment, "precision": precision, "seed": args.seed, "epochs": epochs}
-    out = prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree, free=("epochs",))
-    write_text_atomic(out / "config.json", json.dumps(config, indent=2))
+    # the chief writes the run folder; another worker keeps its (never kept) checkpoints beside it
+    out = (prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree, free=("epochs",)) if chief
+           else Path(args.out))
+    if chief:
+        write_text_atomic(out / "config.json", json.dumps(config, indent=2))
 
     keras.utils.set_random_seed(args.seed)
 
-    model = build_model(config, batch_size=micro)
-    optimizer = make_optimizer(keras, train_cfg)
-    if precision == "fp16":
-        optimizer = keras.optimizers.LossScaleOptimizer(optimizer)
-    optimizer.build(model.trainable_variables)
-    done = tf.Variable(0, dtype=tf.int64, name="epochs_done")
-    # Where the epoch in progress stands: micro-batches done, and the sums its history row needs
-    # (losses 3, score counts 4, gradient norms and their count 2, seconds 1).
-    in_epoch = tf.Variable(0, dtype=tf.int64, name="micro_batches_done_in_epoch")
-    partial = tf.Variable(tf.zeros(10, tf.float64), name="epoch_sums")
+    with strategy.scope():
+        model = build_model(config, batch_size=micro)
+        optimizer = make_optimizer(keras, train_cfg)
+        if precision == "fp16":
+            optimizer = keras.optimizers.LossScaleOptimizer(optimizer)
+        optimizer.build(model.trainable_variables)
+        done = tf.Variable(0, dtype=tf.int64, name="epochs_done")
+        # Where the epoch in progress stands: steps done, and the sums its history row needs
+        # (losses 3, score counts 4, gradient norms and their count 2, seconds 1).
+        in_epoch = tf.Variable(0, dtype=tf.int64, name="micro_batches_done_in_epoch")
+        partial = tf.Variable(tf.zeros(10, tf.float64), name="epoch_sums")
+        # Each replica sums its own frames' gradients; reading one outside the replicas sums them all.
+        accumulators = [tf.Variable(tf.zeros_like(v), trainable=False, synchronization=tf.VariableSynchronization.ON_READ,
+                                    aggregation=tf.VariableAggregation.SUM) for v in model.trainable_variables]
     # Keras 3's model object gives tf.train.Checkpoint its trainable variables only: BatchNorm's moving
     # averages are listed explicitly, or a resumed run would restart them.
     checkpoint = tf.train.Checkpoint(model=model, statistics=[v.value for v in model.non_trainable_weights],
                                      optimizer=optimizer, epochs_done=done, in_epoch=in_epoch, partial=partial)
-    manager = tf.train.CheckpointManager(checkpoint, out / "checkpoints", max_to_keep=2)
-    if manager.latest_checkpoint:
-        checkpoint.restore(manager.latest_checkpoint).expect_partial()
+    manager = tf.train.CheckpointManager(checkpoint, out / ("checkpoints" if chief else f".checkpoints-worker{worker_index}"),
+                                         max_to_keep=2)
+    restore = tf.train.latest_checkpoint(str(out / "checkpoints"))   # every worker resumes from the chief's
+    if restore:
+        checkpoint.restore(restore).expect_partial()
         where = f", step {int(in_epoch.numpy())} of epoch {int(done.numpy()) + 1}" if int(in_epoch.numpy()) else ""
         print(f"resuming {out} after epoch {int(done.numpy())}{where}")
     history = [row for row in read_csv(out / "history.csv") if int(row["epoch"]) <= int(done.numpy())]
-    accumulators = [tf.Variable(tf.zeros_like(v), trainable=False) for v in model.trainable_variables]
-    writer = tf.summary.create_file_writer(str(out / "tensorboard"))
+    writer = tf.summary.create_file_writer(str(out / "tensorboard")) if chief else tf.summary.create_noop_writer()
 
     threshold = config["inference"]["score_threshold"]
 
-    @tf.function(reduce_retracing=True)
-    def accumulate(batch):
+    def replica_accumulate(batch):
         with tf.GradientTape() as tape:
             score, regression = model(batch, training=True)
             loss, cls, reg = voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config)
-            scaled = optimizer.scale_loss(loss / accum)
+            scaled = optimizer.scale_loss(loss / (accum * replicas))
         grads = tape.gradient(scaled, model.trainable_variables)
         for acc, g in zip(accumulators, grads):
             acc.assign_add(tf.cast(g, acc.dtype))
         return tf.stack([loss, cls, reg]), score_counts(score, batch["labels"], threshold)
 
+    @tf.function(reduce_retracing=True)
+    def accumulate(batch):
+        """Each replica's micro-batch: its gradients added to its accumulators; the losses averaged
+        and the score counts summed over the replicas."""
+        losses, counts = strategy.run(replica_accumulate, args=(batch,))
+        return (strategy.reduce(tf.distribute.ReduceOp.MEAN, losses, axis=None),
+                strategy.reduce(tf.distribute.ReduceOp.SUM, counts, axis=None))
+
     @tf.function
     def apply():
-        """One optimizer step on the accumulated gradients; returns their global norm before clipping."""
-        grads = list(accumulators)
-        if precision == "fp16":
-            grads = [g / optimizer.dynamic_scale for g in grads]
-        norm = tf.linalg.global_norm(grads)
-        optimizer.apply(list(accumulators), model.trainable_variables)
+        """One optimizer step on the gradients summed over accumulation and replicas (clipped as
+        one); returns their global norm before clipping."""
+        grads = [acc.read_value() for acc in accumulators]
+        norm = tf.linalg.global_norm([g / optimizer.dynamic_scale for g in grads] if precision == "fp16" else grads)
+        optimizer.apply(grads, model.trainable_variables)
         for acc in accumulators:
             acc.assign(tf.zeros_like(acc))
         return norm
@@ -224,17 +261,21 @@ def main(argv=None):
         return {"val_loss": val[0], "val_cls_loss": val[1], "val_reg_loss": val[2], "val_pos_score": pos_score,
                 "val_neg_above": neg_above, "val_boxes_per_frame": float(np.mean(boxes)), "val_bev_ap": ap}
 
-    steps = math.ceil(len(ids) / micro)
+    step_frames = micro * replicas // workers                          # frames per step on this worker
+    steps = len(epoch_order(len(ids), args.seed, 1, True, step_frames, 0, worker_index, workers, replicas > 1))
+    steps = math.ceil(steps / step_frames)
     last_save = time.perf_counter()
     for epoch in range(int(done.numpy()) + 1, epochs + 1):
         lr = learning_rate(train_cfg, epoch, epochs)
         optimizer.learning_rate.assign(lr)
-        print(f"Epoch {epoch}/{epochs} (lr {lr:g}, micro-batch {micro} x {accum} accumulated)")
+        print(f"Epoch {epoch}/{epochs} (lr {lr:g}, {replicas} replica(s) x micro-batch {micro} x {accum} accumulated)")
         bar = keras.utils.Progbar(steps, stateful_metrics=["loss", "cls", "reg"])
         skip, saved = int(in_epoch.numpy()), partial.numpy()
         sums, counts, norm_sum, n_norms = saved[:3].copy(), saved[3:7].copy(), saved[7], int(saved[8])
         start, pending, since_save = time.perf_counter() - saved[9], 0, 0
-        batches = tf_dataset(source, ids, micro, shuffle=True, epoch=epoch, skip=skip * micro)
+        order = epoch_order(len(ids), args.seed, epoch, True, step_frames, skip, worker_index, workers, replicas > 1)
+        batches = strategy.distribute_datasets_from_function(
+            lambda _: tf_dataset(source, ids, micro, epoch=epoch, order=order))
         for step, batch in enumerate(batches, skip + 1):
             losses, batch_counts = (t.numpy() for t in accumulate(batch))
             if not np.all(np.isfinite(losses)):
@@ -259,7 +300,7 @@ def main(argv=None):
                "cls_loss": sums[1] / steps, "reg_loss": sums[2] / steps, "pos_score": pos_score, "neg_above": neg_above,
                "lr": lr, "grad_norm": norm_sum / max(n_norms, 1)}
         print(f"  positives' mean score {pos_score:.3f}, negatives above {threshold:g}: {100 * neg_above:.3f}%")
-        if val_ids and (epoch % args.val_every == 0 or epoch == epochs):
+        if chief and val_ids and (epoch % args.val_every == 0 or epoch == epochs):
             row.update(validate())
             print(f"  val_loss {row['val_loss']:.4f}  val_cls {row['val_cls_loss']:.4f}  val_reg {row['val_reg_loss']:.4f}"
                   f"  val positives' mean score {row['val_pos_score']:.3f}, negatives above {threshold:g}: "
@@ -272,14 +313,19 @@ def main(argv=None):
                         "val_bev_ap", "grad_norm"):
                 if key in row:
                     tf.summary.scalar(key, row[key], step=epoch)
-        save_weights_atomic(model, out / "voxelnet.weights.h5")
-        write_csv_atomic(out / "history.csv", history, HISTORY_FIELDS)
-        plot_history(history, out / "loss.png")
+        if chief:
+            save_weights_atomic(model, out / "voxelnet.weights.h5")
+            write_csv_atomic(out / "history.csv", history, HISTORY_FIELDS)
+            plot_history(history, out / "loss.png")
         done.assign(epoch)
         in_epoch.assign(0)
         partial.assign(tf.zeros_like(partial))
         manager.save(checkpoint_number=int(optimizer.iterations.numpy()))
         last_save = time.perf_counter()
+    if not chief:
+        shutil.rmtree(manager.directory, ignore_errors=True)
+    # the same on every worker when the replicas are in sync
+    print(f"weights checksum {sum(float(np.abs(v.numpy()).sum()) for v in model.trainable_weights):.10g}")
     print(f"weights: {out / 'voxelnet.weights.h5'}")
 
 

@@ -15,20 +15,22 @@ def voxelize(points, config, rng=None):
     idx = np.floor((points[:, :3] - range_min(config)) / voxel_size(config)).astype(np.int64)
     inside = np.all((idx >= 0) & (idx < np.array([W, H, D])), axis=1)
     points, idx = points[inside], idx[inside]
-    order = rng.permutation(len(points))                     # random choice of the T kept points
-    points, idx = points[order], idx[order]
     key = (idx[:, 2] * H + idx[:, 1]) * W + idx[:, 0]
-    voxel_keys, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
-    sort = np.argsort(inverse, kind="stable")
-    rank = np.empty(len(points), dtype=np.int64)
-    rank[sort] = np.arange(len(points)) - np.repeat(np.cumsum(counts) - counts, counts)
+    # one sort: by voxel, and in random order within a voxel (the random choice of the T kept)
+    shift = 63 - int(D * H * W).bit_length()
+    order = np.argsort((key << shift) | rng.integers(0, 1 << shift, len(key)))
+    points, idx, key = points[order], idx[order], key[order]
+    starts = np.r_[True, key[1:] != key[:-1]] if len(key) else np.zeros(0, bool)
+    first = np.flatnonzero(starts)
+    voxel = np.cumsum(starts) - 1                            # each point's voxel
+    rank = np.arange(len(key)) - first[voxel]                # its place in the voxel
     keep = rank < T
-    num_points = np.minimum(counts, T)
-    big = num_points >= config["min_points_per_voxel"]
-    features = np.zeros((len(voxel_keys), T, 7), dtype=np.float32)
-    features[inverse[keep], rank[keep], :4] = points[keep]
-    mean = features[:, :, :3].sum(1) / np.maximum(num_points, 1)[:, None]
-    features[:, :, 4:] = np.where(np.arange(T)[None, :, None] < num_points[:, None, None],
-                                  features[:, :, :3] - mean[:, None], 0)
+    voxel, rank, kept = voxel[keep], rank[keep], points[keep]
+    num_points = np.bincount(voxel, minlength=len(first))
+    mean = np.stack([np.bincount(voxel, kept[:, a], len(first)) for a in range(3)], 1) / np.maximum(num_points, 1)[:, None]
+    features = np.zeros((len(first), T, 7), dtype=np.float32)
+    features[voxel, rank, :4] = kept
+    features[voxel, rank, 4:] = kept[:, :3] - mean[voxel]
     coords = idx[first][:, ::-1].astype(np.int32)            # (z, y, x)
+    big = num_points >= config["min_points_per_voxel"]
     return {"features": features[big], "coords": coords[big], "num_points": num_points[big].astype(np.int32)}

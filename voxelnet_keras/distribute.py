@@ -1,0 +1,44 @@
+"""--strategy default|mirrored|multiworker -> a tf.distribute strategy, and who writes the run.
+
+mirrored: MirroredStrategy over this machine's GPUs (or, without GPUs, over the logical CPU
+devices that VOXELNET_CPU_DEVICES asks backend.py for: a check of the wiring, no faster). multiworker: MultiWorkerMirroredStrategy across the machines
+that TF_CONFIG lists. The training loop is the same for all three (train.py)."""
+import json
+import os
+
+from .backend import tf
+
+STRATEGIES = ("default", "mirrored", "multiworker")
+
+
+def make_strategy(name):
+    if name not in STRATEGIES:
+        raise ValueError(f"--strategy is one of {', '.join(STRATEGIES)}, not {name!r}")
+    if name == "multiworker":
+        if "TF_CONFIG" not in os.environ:
+            raise ValueError("--strategy multiworker needs TF_CONFIG (the cluster and this worker's task); "
+                             "see the README's 'More than one GPU'")
+        return tf.distribute.MultiWorkerMirroredStrategy()
+    if name == "default":
+        return tf.distribute.get_strategy()
+    cpus = tf.config.list_logical_devices("CPU")
+    if not tf.config.list_logical_devices("GPU") and len(cpus) > 1:     # logical CPUs (--cpu-replicas)
+        return tf.distribute.MirroredStrategy([d.name for d in cpus])
+    return tf.distribute.MirroredStrategy()
+
+
+def worker(strategy):
+    """(this worker's index, number of workers) from TF_CONFIG; a chief task, if listed, is 0.
+    One machine is worker 0 of 1."""
+    if not isinstance(strategy, tf.distribute.MultiWorkerMirroredStrategy):
+        return 0, 1
+    config = json.loads(os.environ["TF_CONFIG"])
+    cluster, task = config["cluster"], config["task"]
+    chiefs = len(cluster.get("chief", []))
+    index = 0 if task["type"] == "chief" else chiefs + int(task["index"])
+    return index, chiefs + len(cluster.get("worker", []))
+
+
+def is_chief(strategy):
+    """Worker 0 writes the run folder (weights, history, figures); the others only train."""
+    return worker(strategy)[0] == 0
