@@ -71,12 +71,13 @@ def fov_mask(points, calib, image_shape):
     points = np.asarray(points)
     if len(points) == 0:
         return np.zeros(0, dtype=bool)
-    rect = calib.velo_to_rect(points[:, :3])
-    depth = calib.rect_depth(rect)
+    uvw = calib.velo_to_image_homogeneous(points[:, :3])
+    depth = uvw[:, 2]
     front = depth > NEAR_PLANE
-    uv = calib.rect_to_image(np.where(front[:, None], rect, 1.0))
     height, width = image_shape[:2]
-    return front & (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+    # in front, u = uw / w lies in [0, width) exactly when 0 <= uw < width * w (no division)
+    return (front & (uvw[:, 0] >= 0) & (uvw[:, 0] < width * depth) & (uvw[:, 1] >= 0)
+            & (uvw[:, 1] < height * depth))
 
 
 def camera_to_lidar_boxes(boxes, calib):

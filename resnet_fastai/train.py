@@ -3,6 +3,9 @@
 python -m resnet_fastai.train --crops CROPS --out RUN [--arch resnet101] [--no-pretrained]
     [--stage1-epochs 60] [--stage1-lr 3e-3|auto] [--stage2-epochs 100] [--stage2-lr 1e-6:1e-5|auto]
     [--bs 32] [--seed 42] [--precision fp32|bf16|fp16]
+
+On several GPUs (or machines): `torchrun --nproc_per_node N -m resnet_fastai.train ...` (or
+`accelerate launch -m resnet_fastai.train ...`): torch DDP through fastai (distributed.py).
 """
 import csv
 import io
@@ -14,6 +17,8 @@ from pathlib import Path
 from kitti.cli import command_parser, fail
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
+
+from .distributed import broadcast_from_rank0, ddp, is_rank0, on_rank0_alone, start_processes, world
 
 PAPER_STAGE1_LR, PAPER_STAGE2_LR = "3e-3", "1e-6:1e-5"
 
@@ -95,17 +100,24 @@ def set_precision(learn, precision):
 
 def run_lr_find(learn, out, stage, iterations):
     """lr_find's curve (saved) and its valley suggestion; None, with a note, when the loss diverged
-    before fastai had enough points to suggest one (a tiny set, few iterations)."""
+    before fastai had enough points to suggest one (a tiny set, few iterations). Under DDP it runs
+    on rank 0 alone (fastai stops it on each process's own loss, which would leave the others
+    waiting in an all-reduce) and every process takes its suggestion."""
     from .plots import save_current_figure
-    try:
-        valley = float(learn.lr_find(num_it=iterations, show_plot=True).valley)
-    except IndexError:
-        valley = None
-        learn.recorder.plot_lr_find()
-        print(f"note: lr_find ({stage}) stopped after {len(learn.recorder.losses)} iterations, too few to "
-              "suggest a rate; the curve is saved, the stage uses its given rate")
-    save_current_figure(out / f"lr_find_{stage}.png", f"lr_find, {stage} (paper Fig. 3.{2 if stage == 'stage1' else 5})")
-    return {"valley": valley}
+
+    def find():
+        try:
+            valley = float(learn.lr_find(num_it=iterations, show_plot=True).valley)
+        except IndexError:
+            valley = None
+            learn.recorder.plot_lr_find()
+            print(f"note: lr_find ({stage}) stopped after {len(learn.recorder.losses)} iterations, too few to "
+                  "suggest a rate; the curve is saved, the stage uses its given rate")
+        save_current_figure(out / f"lr_find_{stage}.png",
+                            f"lr_find, {stage} (paper Fig. 3.{2 if stage == 'stage1' else 5})")
+        return valley
+
+    return {"valley": on_rank0_alone(find)}
 
 
 def plain(value):
@@ -132,7 +144,10 @@ class EpochCheckpoint:
         return torch.load(self.path, map_location="cpu", weights_only=True) if self.path.is_file() else None
 
     def save(self, learn, state):
+        """Rank 0 writes (every process holds the same weights under DDP)."""
         import torch
+        if not is_rank0():
+            return
         tmp = self.path.with_name(f".checkpoint.pth.{os.getpid()}.tmp")
         opt = learn.opt.state_dict()
         plain_opt = plain({"state": list(opt["state"]), "hypers": list(opt["hypers"])})
@@ -170,8 +185,11 @@ def fit_stage(learn, stage, epochs, lr, state, checkpoint, out):
     from .plots import plot_history, plot_schedule
     start = state["epochs_done"]
     if start < epochs:
-        learn.fit_one_cycle(epochs, lr, moms=(0.95, 0.85, 0.95), start_epoch=start,
-                            cbs=[history_callback(checkpoint, state, start)])
+        with ddp(learn):
+            learn.fit_one_cycle(epochs, lr, moms=(0.95, 0.85, 0.95), start_epoch=start,
+                                cbs=[history_callback(checkpoint, state, start)])
+    if not is_rank0():
+        return
     write_csv(out / f"history_{stage}.csv", state["history"])
     write_csv(out / f"schedule_{stage}.csv", state["schedule"])
     plot_history(state["history"], out / f"loss_{stage}.png", stage)
@@ -228,7 +246,10 @@ def main(argv=None):
     from .plots import plot_confusion
     from .recipe import dataloaders
     out = Path(args.out)
-    prepare_out(out, args)
+    start_processes()                                  # torch.distributed, when launched on several
+    if is_rank0():
+        prepare_out(out, args)
+    broadcast_from_rank0(None)                          # the others wait for the run folder
     set_seed(args.seed, reproducible=args.reproducible)
     dls = dataloaders(crops, bs=args.bs, seed=args.seed, presize=args.presize, size=args.size, num_workers=args.workers)
     learn = build_learner(args, dls)
@@ -268,12 +289,19 @@ def main(argv=None):
         metrics[stage] = {"train_loss": last.get("train_loss"), "valid_loss": last.get("valid_loss"), **scores,
                           "lr_find": state["lr_find"], "lr": state["lr"], "epochs": epochs,
                           "inference_ms_per_image": ms, "classes": list(dls.vocab)}
-        save_classifier(learn, args, out)
-        write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
+        if is_rank0():
+            save_classifier(learn, args, out)
+            write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
         saved = None
         if number == 0:
             checkpoint.save(learn, {"stage": 1, "epochs_done": 0, "history": [], "schedule": [], "lr_find": {},
                                     "lr": ""})              # stage 1 done; stage 2 not begun
+    rank, processes = world()
+    if processes > 1:             # the same on every process when DDP kept them in sync
+        print(f"rank {rank} of {processes}: weights checksum "
+              f"{sum(float(p.detach().abs().double().sum()) for p in learn.model.parameters()):.12g}")
+    if not is_rank0():
+        return
     plot_confusion(cm, list(dls.vocab), out / "confusion_matrix.png")
     print(json.dumps({s: {k: metrics[s][k] for k in ("accuracy", "f1")} for s in ("stage1", "stage2")}))
     print(f"classifier: {out / 'classifier.pth'}")

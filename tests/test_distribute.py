@@ -1,6 +1,7 @@
 """Beyond one device (issue 17), on this CPU: MirroredStrategy over two logical CPU devices and
 MultiWorkerMirroredStrategy over two local worker processes give the weights of the one-device
-step that accumulates the same frames; the epoch's frames are shared out without overlap."""
+step that accumulates the same frames; the epoch's frames are shared out without overlap; the
+classifier trains under torch DDP (gloo) on two processes."""
 import json
 import os
 import socket
@@ -96,3 +97,29 @@ def test_multiworker_two_processes_agree_and_equal_one_device(sample_root, two_f
     assert checksums[0] == checksums[1]                                  # both workers hold the same weights
     assert not any(p.name.startswith(".checkpoints-worker") for p in (tmp_path / "run").iterdir())
     assert_same_step(tmp_path / "run", one_device_run)                   # written by the chief only
+
+
+def test_classifier_ddp_on_two_processes(digits_folder, tmp_path):
+    """torchrun, 2 processes, gloo (fastai's distrib_ctx): each trains on half of every epoch,
+    DDP keeps their weights equal, rank 0 alone writes the run. Without GPUs BatchNorm keeps
+    per-process statistics (SyncBatchNorm is GPU-only), so a step is not exactly the one-process
+    step on the same batch; on GPUs SyncBatchNorm makes it so (not tested here)."""
+    out = tmp_path / "run"
+    bs = 16
+    proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+                           "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out", str(out), "--arch",
+                           "resnet18", "--no-pretrained", "--stage1-epochs", "2", "--stage2-epochs", "1",
+                           "--stage2-lr", "1e-4:1e-3", "--bs", str(bs), "--presize", "40", "--size", "32",
+                           "--lr-find-iters", "5", "--workers", "0"],
+                          cwd=REPO, capture_output=True, text=True, timeout=900,
+                          env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    checksums = sorted(line.split(": ", 1)[1] for line in proc.stdout.splitlines() if "weights checksum" in line)
+    assert len(checksums) == 2 and checksums[0] == checksums[1]
+    assert proc.stdout.count("classifier: ") == 1                     # rank 0 reports, and writes, alone
+    for name in ("metrics.json", "classifier.pth", "checkpoint.pth", "lr_find_stage1.png", "history_stage2.csv"):
+        assert (out / name).is_file(), name
+    schedule = (out / "schedule_stage1.csv").read_text().splitlines()[1:]
+    assert len(schedule) == 2 * (240 // 2 // bs)                      # each process: half of every epoch
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["stage2"]["epochs"] == 1 and 0 <= metrics["stage2"]["accuracy"] <= 1

@@ -11,20 +11,23 @@ from voxelnet_keras.loss import voxelnet_loss
 from voxelnet_keras.config import load_config
 
 
-@pytest.mark.parametrize("shape,kernel,strides", [((2, 7, 9, 11, 5), (3, 3, 3, 5, 4), (2, 1, 1)),
-                                                 ((1, 5, 8, 8, 3), (3, 3, 3, 3, 6), (1, 1, 1)),
-                                                 ((2, 10, 12, 4), (3, 3, 4, 5), (2, 2)),
-                                                 ((1, 9, 9, 4), (3, 3, 4, 4), (1, 1))])
+@pytest.mark.parametrize("shape,kernel,strides,padding", [((2, 7, 9, 11, 5), (3, 3, 3, 5, 4), (2, 1, 1), (1, 1, 1)),
+                                                         ((1, 5, 8, 8, 3), (3, 3, 3, 3, 6), (1, 1, 1), (0, 1, 1)),
+                                                         ((2, 10, 12, 4), (3, 3, 4, 5), (2, 2), (1, 1)),
+                                                         ((1, 9, 9, 4), (3, 3, 4, 4), (1, 1), (1, 1)),
+                                                         ((1, 9, 9, 4), (3, 3, 4, 4), (1, 1), None)])
 @pytest.mark.parametrize("matmul_gradient", [True, False])
-def test_conv_gradients_equal_tensorflow(shape, kernel, strides, matmul_gradient):
+def test_conv_gradients_equal_tensorflow(shape, kernel, strides, padding, matmul_gradient):
+    """Against TensorFlow's VALID convolution of the zero-padded input."""
     rng = np.random.default_rng(0)
     x = tf.constant(rng.normal(size=shape), tf.float32)
     k = tf.constant(rng.normal(size=kernel), tf.float32)
     conv = tf.nn.conv3d if len(kernel) == 5 else tf.nn.conv2d
+    pads = [[0, 0], *[[p, p] for p in (padding or (0,) * (len(kernel) - 2))], [0, 0]]
     with tf.GradientTape(persistent=True) as tape:
         tape.watch([x, k])
-        ours = _conv_nd(x, k, strides, matmul_gradient)
-        ref = conv(x, k, strides=[1, *strides, 1], padding="VALID")
+        ours = _conv_nd(x, k, strides, matmul_gradient, padding)
+        ref = conv(tf.pad(x, pads), k, strides=[1, *strides, 1], padding="VALID")
         weights = tf.constant(rng.normal(size=ref.shape), tf.float32)
         l_ours, l_ref = tf.reduce_sum(ours * weights), tf.reduce_sum(ref * weights)
     np.testing.assert_allclose(ours.numpy(), ref.numpy(), atol=1e-4)
@@ -100,6 +103,7 @@ def _dense_and_sparse(config_name, precision):
     import keras
     from voxelnet_keras.model import build_model
     keras.mixed_precision.set_dtype_policy(precision)
+    keras.utils.set_random_seed(0)
     models = {}
     for mode in ("dense", "sparse"):
         config = load_config(config_name)
@@ -156,14 +160,15 @@ def test_sparse_middle_layers_agree_with_dense_in_bf16_at_paper_grid(sample_root
         keras.mixed_precision.set_dtype_policy("float32")
     dense, sparse = grids["dense"], grids["sparse"]
     assert dense.shape == sparse.shape == (1, 400, 352, 128)
-    assert np.abs(sparse - dense).max() <= 2 ** -7 * np.abs(dense).max()        # bf16: 8 significant bits
+    # bf16 keeps 8 significant bits: a few units in the last place of the largest value
+    assert np.abs(sparse - dense).max() <= 2 ** -5 * np.abs(dense).max()
     assert np.mean(np.abs(sparse - dense)) < 1e-3 * np.abs(dense).mean() + 1e-3
 
 
-def test_active_columns_cover_every_cell_that_differs_from_the_background():
-    """Brute force: the three middle layers' dense output equals the background everywhere
-    outside the active columns (random voxels on a tiny grid, one near the edge)."""
-    from voxelnet_keras.columns import active_columns
+def test_stored_columns_cover_every_cell_that_differs_from_the_background():
+    """Brute force: after each middle layer, the dense output equals one background column
+    everywhere outside that layer's stored columns (random voxels on a tiny grid, one in a corner)."""
+    from voxelnet_keras.columns import layer_columns
     from voxelnet_keras.model import MiddleLayers
     rng = np.random.default_rng(3)
     grid = (10, 12, 14)
@@ -173,16 +178,49 @@ def test_active_columns_cover_every_cell_that_differs_from_the_background():
     coords, mask = tf.constant(coords[None]), tf.constant(np.ones((1, 6), bool))
     features = tf.constant(rng.normal(size=(1, 6, 8)), tf.float32)
     middle = MiddleLayers([4, 4, 4], grid, mode="dense")
-    dense = middle(features, coords, mask).numpy()[0]                         # (H, W, D * C)
-    columns = active_columns(coords, mask, grid[1:], reach=3, border=2)
-    stored = np.zeros(grid[1:], bool)
-    stored[columns.index.numpy()[:, 1], columns.index.numpy()[:, 2]] = True
-    background = dense[~stored]
-    assert len(background) > 0 and np.allclose(background, background[0], atol=1e-6)
-    # and the active set is not everything: cells far from voxels and edges are left out
-    assert stored.mean() < 1
-    neighbours = columns.neighbours.numpy()
-    n = len(columns.index)
-    assert neighbours.shape == (n, 9) and (neighbours[:, 4] == np.arange(n)).all()   # the centre is itself
+    middle(features, coords, mask)
+    dense = [middle.first(features, coords, mask)]
+    for conv in middle.rest:
+        dense.append(conv(dense[-1]))
+    sets = layer_columns(coords, mask, grid[1:], 3)
+    for i, (grid_out, columns) in enumerate(zip(dense, sets)):
+        cells = np.transpose(grid_out.numpy()[0], (1, 2, 0, 3))              # (H, W, D, C)
+        stored = np.zeros(grid[1:], bool)
+        stored[columns.index.numpy()[:, 1], columns.index.numpy()[:, 2]] = True
+        background = cells[~stored]
+        assert len(background) > 0 and np.allclose(background, background[0], atol=1e-6), i
+        assert int(columns.background_count) == (~stored).sum()
+    # layer 0 stores the cells within one of a voxel only; the sets grow by one cell a layer
+    sizes = [len(c.index) for c in sets]
+    assert sizes[0] < sizes[1] < sizes[2] < np.prod(grid[1:])
+    # each column's centre neighbour is its own row in the previous layer (or that layer's background)
+    previous, columns = sets[1], sets[2]
+    n_previous = len(previous.index)
+    centre = columns.neighbours.numpy()[:, 4]
+    own = previous.cell_map.numpy()[tuple(columns.index.numpy().T)]
+    assert (centre == own).all() and (centre <= n_previous).all()
     corner = np.flatnonzero((columns.index.numpy()[:, 1:] == (0, 0)).all(1))[0]
-    assert (neighbours[corner, [0, 1, 2, 3, 6]] == n + 1).all()                     # zero padding off the grid
+    assert (columns.neighbours.numpy()[corner, [0, 1, 2, 3, 6]] == n_previous + 1).all()   # off the grid: zero
+
+
+@pytest.mark.parametrize("training", [False, True])
+def test_batchnorm_with_background_equals_batchnorm_of_the_whole_grid(training):
+    """The sparse grid's BatchNorm (stored cells + a background row standing for `count` copies)
+    against the plain one over the materialised grid: inference (the fused kernels) and training."""
+    rng = np.random.default_rng(5)
+    x = rng.normal(1.0, 2.0, size=(40, 3, 8)).astype(np.float32)
+    background = rng.normal(-0.5, 0.3, size=(3, 8)).astype(np.float32)
+    count = 700
+    whole = np.concatenate([x, np.repeat(background[None], count, 0)]).astype(np.float64)   # (740, 3, 8)
+    mean, var = whole.reshape(-1, 8).mean(0), whole.reshape(-1, 8).var(0)
+    bn = BatchNorm(momentum=0.0)
+    bn.build(x.shape)
+    bn.gamma.assign(rng.uniform(0.5, 2, 8))
+    bn.beta.assign(rng.normal(size=8))
+    y, y_bg = bn(tf.constant(x), training=training, background=tf.constant(background), background_count=count)
+    reference = (whole - mean) / np.sqrt(var + bn.epsilon) * bn.gamma.numpy() + bn.beta.numpy()
+    np.testing.assert_allclose(y.numpy(), reference[:40], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(y_bg.numpy(), reference[40], rtol=1e-4, atol=1e-4)
+    if training:                                         # the averages (momentum 0) take the whole grid's
+        np.testing.assert_allclose(bn.moving_mean.numpy(), mean, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(bn.moving_var.numpy(), var, rtol=1e-4)

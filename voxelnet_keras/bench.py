@@ -1,5 +1,5 @@
 """Benchmark VoxelNet: per-stage milliseconds and GFLOP per frame, a training step, the input
-pipeline on one core, peak memory. Medians over frames after a warm-up.
+pipeline on one core, peak memory. Medians over frames after a warm-up pass over all of them.
 
 python -m voxelnet_keras.bench --config paper --data-root R --split S --precision fp32|bf16 --json OUT
 """
@@ -25,7 +25,7 @@ def conv_gflop(positions, k, cin, cout):
 
 def gflop_per_stage(config, n_points, n_voxels, n_columns):
     """Multiply-adds x 2 of what the network computes as it runs: the first middle layer on the
-    voxels, the other two on `n_columns` active columns (sparse) or the whole grid (dense)."""
+    voxels, the other two on their `n_columns` stored columns (sparse) or the whole grid (dense)."""
     from .config import grid_shape
     D, H, W = grid_shape(config)
     vfe = config["vfe_channels"]
@@ -39,7 +39,7 @@ def gflop_per_stage(config, n_points, n_voxels, n_columns):
     g_first = 2 * n_voxels * vfe[-1] * 27 * m[0] / 1e9
     dense_rest = conv_gflop(d2 * H * W, 27, m[0], m[1]) + conv_gflop(d3 * H * W, 27, m[1], m[2])
     # sparse: one (9 D C) x (D' F) matmul per stored column and layer (columns.py)
-    sparse_rest = (2 * n_columns * 9 * d1 * m[0] * d2 * m[1] + 2 * n_columns * 9 * d2 * m[1] * d3 * m[2]) / 1e9
+    sparse_rest = (2 * n_columns[1] * 9 * d1 * m[0] * d2 * m[1] + 2 * n_columns[2] * 9 * d2 * m[1] * d3 * m[2]) / 1e9
     g_middle = g_first + (sparse_rest if config.get("middle", "dense") == "sparse" else dense_rest)
     g_rpn, h, w, cin = 0.0, H, W, d3 * m[2]
     ups = []
@@ -105,8 +105,8 @@ def time_inference(config, weights, data, ids, precision, repeats):
         return model.rpn(x, training=False)
 
     rows, sizes = [], []
-    for frame in ids:
-        for _ in range(repeats):
+    for repeat in range(repeats + 1):        # pass 0 warms up (traces the functions for every frame's sizes)
+        for frame in ids:
             t = {}
             s = time.perf_counter()
             calib, shape = data.calib(frame), data.image_shape(frame)
@@ -136,11 +136,11 @@ def time_inference(config, weights, data, ids, precision, repeats):
             to_kitti_objects(boxes, scores, calib, shape)
             t["postprocess"] = time.perf_counter() - s
             t["total"] = sum(t.values())
-            rows.append(t)
-            columns = len(model.middle.columns(inputs["coords"], inputs["num_points"] > 0).index)
-            sizes.append((len(points), int(v["num_points"].sum()), len(v["coords"]), columns))
-    warm = rows[1:] if len(rows) > 1 else rows
-    ms = {s: 1000 * float(np.median([r[s] for r in warm])) for s in STAGES}
+            if repeat:
+                rows.append(t)
+                columns = [len(c.index) for c in model.middle.columns(inputs["coords"], inputs["num_points"] > 0)]
+                sizes.append((len(points), int(v["num_points"].sum()), len(v["coords"]), *columns))
+    ms = {s: 1000 * float(np.median([r[s] for r in rows])) for s in STAGES}
     return ms, sizes, model
 
 
@@ -217,7 +217,7 @@ def main(argv=None):
     data = kitti.Dataset(args.data_root)
     ids = data.ids(args.split)
     ms, sizes, _ = time_inference(config, args.weights, data, ids, args.precision, args.repeats)
-    points, real, voxels, columns = (int(np.median([s[i] for s in sizes])) for i in range(4))
+    points, real, voxels, *columns = (int(np.median([s[i] for s in sizes])) for i in range(len(sizes[0])))
     gflop = gflop_per_stage(config, real, voxels, columns)
     peak = matmul_peak_tflops(args.precision)
     floor_ms = gflop["total"] / peak

@@ -46,9 +46,16 @@ class BatchNorm(layers.Layer):
         """Normalised `x`. With `background` (rows standing for `background_count` copies each,
         the cells a sparse grid does not store), the statistics count those copies too and the
         normalised background comes back beside x: (y, y_background)."""
-        if background is None and x.dtype != tf.float64:
+        if x.dtype == tf.float64:                          # exactness checks: no fused kernel
+            return self.composed(x, training, background, background_count)
+        if background is None:
             return self.fused(x, training)
-        stats = tf.float64 if x.dtype == tf.float64 else tf.float32      # float64 for exactness checks
+        if training:                                       # the gradient must see the combined statistics
+            return self.composed(x, training, background, background_count)
+        return self.fused_with_background(x, background, background_count)
+
+    def composed(self, x, training, background=None, background_count=None):
+        stats = tf.float64 if x.dtype == tf.float64 else tf.float32
         x32 = tf.cast(x, stats)
         axes = list(range(len(x.shape) - 1))
         if background is not None:
@@ -66,8 +73,7 @@ class BatchNorm(layers.Layer):
             var = (tf.reduce_sum(tf.square(x32 - mean), axes) +
                    count * tf.reduce_sum(tf.square(bg32 - mean), bg_axes)) / n
         if training:
-            for average, value in ((self.moving_mean, mean), (self.moving_var, var)):
-                average.assign(tf.cast(self.momentum * tf.cast(average, stats) + (1 - self.momentum) * value, average.dtype))
+            self.update_averages(mean, var)
         scale = tf.math.rsqrt(var + self.epsilon) * tf.cast(self.gamma, stats)
         shift = tf.cast(self.beta, stats) - mean * scale
         y = tf.cast(x32 * scale + shift, x.dtype)
@@ -75,25 +81,53 @@ class BatchNorm(layers.Layer):
             return y
         return y, tf.cast(bg32 * scale + shift, background.dtype)
 
+    def update_averages(self, mean, var):
+        for average, value in ((self.moving_mean, mean), (self.moving_var, var)):
+            average.assign(tf.cast(self.momentum * tf.cast(average, value.dtype) + (1 - self.momentum) * value,
+                                   average.dtype))
+
     def fused(self, x, training):
         """The same through TensorFlow's fused kernel (float32 statistics of bf16/fp16 input in
         one pass; a fifth of the time of the composed ops on the RPN's maps): x as (1, 1, n, C)."""
-        shape = tf.shape(x)
         flat = tf.reshape(x, [1, 1, -1, x.shape[-1]])
-        gamma, beta = tf.cast(self.gamma, tf.float32), tf.cast(self.beta, tf.float32)
         if training or self.inference_statistics == "frame":
-            y, mean, var = tf.compat.v1.nn.fused_batch_norm(flat, gamma, beta, epsilon=self.epsilon, is_training=True)
+            y, mean, var = self._fused(flat, training=True)
             if training:
-                n = tf.cast(tf.shape(flat)[2], tf.float32)
-                var = var * (n - 1) / tf.maximum(n, 2.0)     # the kernel returns the unbiased variance
-                for average, value in ((self.moving_mean, mean), (self.moving_var, var)):
-                    average.assign(tf.cast(self.momentum * tf.cast(average, tf.float32) + (1 - self.momentum) * value,
-                                           average.dtype))
+                self.update_averages(mean, var)
         else:
-            y, _, _ = tf.compat.v1.nn.fused_batch_norm(flat, gamma, beta, tf.cast(self.moving_mean, tf.float32),
-                                                       tf.cast(self.moving_var, tf.float32), epsilon=self.epsilon,
-                                                       is_training=False)
-        return tf.reshape(y, shape)
+            y, _, _ = self._fused(flat, self.moving_mean, self.moving_var)
+        return tf.reshape(y, tf.shape(x))
+
+    def fused_with_background(self, x, background, background_count):
+        """Inference on a sparse grid: the stored cells' statistics from the fused kernel, joined
+        with the background's (Chan's parallel formula), then one fused normalisation."""
+        flat = tf.reshape(x, [1, 1, -1, x.shape[-1]])
+        bg = tf.cast(tf.reshape(background, [-1, background.shape[-1]]), tf.float32)
+        if self.inference_statistics == "frame":
+            _, mean_x, var_x = self._fused(flat, training=True)
+            n_x = tf.cast(tf.shape(flat)[2], tf.float32)
+            n_bg = tf.cast(background_count * tf.shape(bg)[0], tf.float32)
+            mean_bg, var_bg = tf.nn.moments(bg, axes=[0])
+            n = n_x + n_bg
+            mean = (n_x * mean_x + n_bg * mean_bg) / n
+            var = (n_x * (var_x + tf.square(mean_x - mean)) + n_bg * (var_bg + tf.square(mean_bg - mean))) / n
+        else:
+            mean, var = tf.cast(self.moving_mean, tf.float32), tf.cast(self.moving_var, tf.float32)
+        y, _, _ = self._fused(flat, mean, var)
+        scale = tf.math.rsqrt(var + self.epsilon) * tf.cast(self.gamma, tf.float32)
+        y_bg = (bg - mean) * scale + tf.cast(self.beta, tf.float32)
+        return tf.reshape(y, tf.shape(x)), tf.cast(tf.reshape(y_bg, tf.shape(background)), background.dtype)
+
+    def _fused(self, flat, mean=None, var=None, training=False):
+        """TensorFlow's fused kernel; with `training`, its own statistics: the mean and the (biased)
+        variance (the kernel returns the unbiased one)."""
+        gamma, beta = tf.cast(self.gamma, tf.float32), tf.cast(self.beta, tf.float32)
+        if training:
+            y, mean, var = tf.compat.v1.nn.fused_batch_norm(flat, gamma, beta, epsilon=self.epsilon, is_training=True)
+            n = tf.cast(tf.shape(flat)[2], tf.float32)
+            return y, mean, var * (n - 1) / tf.maximum(n, 2.0)
+        return tf.compat.v1.nn.fused_batch_norm(flat, gamma, beta, tf.cast(mean, tf.float32), tf.cast(var, tf.float32),
+                                                epsilon=self.epsilon, is_training=False)
 
 
 class VFE(layers.Layer):
@@ -143,12 +177,15 @@ def _kernel_gradient(x, dy, kernel_shape, strides):
     return tf.reshape(grads, kernel_shape)
 
 
-def _conv_nd(x, kernel, strides, matmul_gradient):
-    """VALID convolution (2D or 3D); with `matmul_gradient` its kernel gradient is computed by
+def _conv_nd(x, kernel, strides, matmul_gradient, padding=None):
+    """Convolution (2D or 3D) of `x` zero-padded by `padding` per spatial axis (default none), as
+    a VALID convolution of the padded copy (TensorFlow's EXPLICIT-padding input gradient runs
+    about 250x slower on a CPU); with `matmul_gradient` its kernel gradient is computed by
     matmuls (above), else by TensorFlow."""
     rank = len(kernel.shape) - 2
     conv = tf.nn.conv3d if rank == 3 else tf.nn.conv2d
     full_strides = [1, *strides, 1]
+    x = tf.pad(x, [[0, 0], *[[p, p] for p in (padding or (0,) * rank)], [0, 0]])
     if not matmul_gradient:
         return conv(x, kernel, strides=full_strides, padding="VALID")
 
@@ -187,8 +224,7 @@ class ConvBNReLU(layers.Layer):
         y and x): x (N, D, C) stored columns and their `background` (D, C) -> both, convolved."""
         if columns is not None:
             return self.call_columns(x, background, columns, training)
-        pads = [[0, 0], *[[p, p] for p in self.padding], [0, 0]]
-        y = _conv_nd(tf.pad(x, pads), tf.cast(self.kernel, x.dtype), self.strides, self.matmul_gradient)
+        y = _conv_nd(x, tf.cast(self.kernel, x.dtype), self.strides, self.matmul_gradient, self.padding)
         return tf.nn.relu(self.bn(y, training=training))
 
     def call_columns(self, x, background, columns, training):

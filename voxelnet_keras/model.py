@@ -5,7 +5,7 @@ from .backend import tf
 import keras
 from keras import layers
 
-from .columns import active_columns, to_dense
+from .columns import layer_columns, to_dense
 from .config import grid_shape
 from .layers import VFE, BatchNorm, ConvBNReLU, PatchDeconvBNReLU, SparseConv3DBNReLU
 
@@ -54,11 +54,11 @@ class MiddleLayers(layers.Layer):
 
     def call(self, voxel_features, coords, voxel_mask, training=False):
         if self.mode == "sparse":
-            columns = self.columns(coords, voxel_mask)
-            x, background = self.first(voxel_features, coords, voxel_mask, training=training, columns=columns)
-            for conv in self.rest:
+            sets = self.columns(coords, voxel_mask)
+            x, background = self.first(voxel_features, coords, voxel_mask, training=training, columns=sets[0])
+            for conv, columns in zip(self.rest, sets[1:]):
                 x, background = conv(x, training=training, background=background, columns=columns)
-            return to_dense(x, background, columns)
+            return to_dense(x, background, sets[-1])
         x = self.first(voxel_features, coords, voxel_mask, training=training)
         for conv in self.rest:
             x = conv(x, training=training)
@@ -67,10 +67,8 @@ class MiddleLayers(layers.Layer):
         return tf.reshape(x, [b, h, w, x.shape[3] * x.shape[4]])
 
     def columns(self, coords, voxel_mask):
-        """The active columns: a cell differs from the background within one cell per layer of
-        a voxel, and within one cell per padded layer of the edge (the first layer scatters exactly)."""
-        return active_columns(coords, voxel_mask, self.first.out_grid[1:], reach=1 + len(self.rest),
-                              border=len(self.rest))
+        """Each layer's stored columns (columns.py)."""
+        return layer_columns(coords, voxel_mask, self.first.out_grid[1:], 1 + len(self.rest))
 
 
 class RPN(layers.Layer):
@@ -91,14 +89,30 @@ class RPN(layers.Layer):
         self.regression = layers.Conv2D(7 * anchors_per_cell, 1, dtype="float32", name="regression",
                                         kernel_initializer=keras.initializers.RandomNormal(stddev=0.001))
 
+    def build(self, input_shape):
+        head_input = (None, None, None, len(self.ups) * self.ups[0].filters)
+        self.score.build(head_input)
+        self.regression.build(head_input)
+
     def call(self, x, training=False):
         outputs = []
         for block, up in zip(self.blocks, self.ups):
             for conv in block:
                 x = conv(x, training=training)
             outputs.append(up(x, training=training))
-        x = tf.concat(outputs, -1)
-        return self.score(x), self.regression(x)
+        return self.heads(outputs)
+
+    def heads(self, outputs):
+        """The 1x1 score and regression convolutions of the concatenated up-sampled maps, as one
+        matmul per map summed in float32 (no concatenated copy): (B, H, W, A) and (B, H, W, 7A)."""
+        kernel = tf.concat([self.score.kernel, self.regression.kernel], -1)[0, 0]         # (3 * up, 8A)
+        bias = tf.cast(tf.concat([self.score.bias, self.regression.bias], 0), tf.float32)
+        parts = tf.split(kernel, [o.shape[-1] for o in outputs], axis=0)
+        y = bias + sum(tf.cast(tf.matmul(tf.reshape(o, [-1, o.shape[-1]]), tf.cast(k, o.dtype)), tf.float32)
+                       for o, k in zip(outputs, parts))
+        shape = tf.shape(outputs[0])
+        y = tf.reshape(y, tf.concat([shape[:3], [kernel.shape[1]]], 0))
+        return y[..., :self.score.filters], y[..., self.score.filters:]
 
 
 class VoxelNet(keras.Model):
