@@ -39,7 +39,9 @@ def render(paths):
         r = json.loads(path.read_text())
         lines += [f"## {path.stem}", "", f"Machine: {r.get('machine', '?')}", ""]
         if r["command"] == "voxelnet_keras.bench":
-            lines += ["| stage | ms | GFLOP |", "| --- | ---: | ---: |"]
+            lines += ["The total is load + fov + voxelize + network + postprocess, the network run as `predict` runs it "
+                      "(one function); vfe, middle and rpn split it, each timed alone.", "",
+                      "| stage | ms | GFLOP |", "| --- | ---: | ---: |"]
             for stage, ms in r["ms"].items():
                 g = r["gflop"].get(stage)
                 lines.append(f"| {stage} | {ms:.1f} | {'' if g is None else f'{g:.1f}'} |")
@@ -56,8 +58,9 @@ def render(paths):
                       f"- frames: {r['frames']} x {r['repeats']}, median {r['median_points_in_view']} points in view, "
                       f"{r['median_voxels']} voxels", ""]
         elif r["command"] == "resnet_fastai.bench":
+            eager = f"; eager module {r['eager_ms_per_image']:.1f} ms" if "eager_ms_per_image" in r else ""
             lines += [f"- {r['arch']}, batch {r['batch_size']}, {r['precision']}: **{r['ms_per_image']:.1f} ms per crop** "
-                      f"(paper: {PAPER['cnn_ms']} ms)", ""]
+                      f"as `Classifier` runs it (frozen oneDNN graph on a CPU){eager} (paper: {PAPER['cnn_ms']} ms)", ""]
         elif r["command"] == "gpu_check":
             v, c = r["voxelnet"], r["classifier"]
             memory = lambda part: "-" if part["peak_memory_mb"] is None else f"{part['peak_memory_mb']:.0f} MB"

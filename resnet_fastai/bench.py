@@ -24,17 +24,27 @@ def main(argv=None):
     args = p.parse_args(argv)
     import torch
     from fastai.vision.all import create_vision_model
+    from .inference import frozen_graph
     from .recipe import ARCHS
     model = create_vision_model(ARCHS[args.arch], 5, pretrained=False).eval().to(memory_format=torch.channels_last)
     x = torch.randn(args.batch_size, 3, args.size, args.size).contiguous(memory_format=torch.channels_last)
-    times = []
-    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.precision == "bf16"):
-        for _ in range(args.batches + 1):
-            start = time.perf_counter()
-            torch.softmax(model(x).float(), -1)
-            times.append(time.perf_counter() - start)
+    dtype = torch.bfloat16 if args.precision == "bf16" else None
+
+    def ms_per_image(network):
+        times = []
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=dtype is not None,
+                                                    cache_enabled=False):
+            for _ in range(args.batches + 1):
+                start = time.perf_counter()
+                torch.softmax(network(x).float(), -1)
+                times.append(time.perf_counter() - start)
+        return 1000 * float(np.median(times[1:])) / args.batch_size
+
+    eager = ms_per_image(model)
+    frozen = ms_per_image(frozen_graph(model, args.batch_size, args.size, dtype))
+    # what Classifier runs on a CPU: the frozen oneDNN graph
     result = {"command": "resnet_fastai.bench", "arch": args.arch, "batch_size": args.batch_size, "memory": "channels_last",
-              "precision": args.precision, "ms_per_image": 1000 * float(np.median(times[1:])) / args.batch_size,
+              "precision": args.precision, "ms_per_image": frozen, "eager_ms_per_image": eager,
               "threads": torch.get_num_threads()}
     write_text_atomic(args.json, json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))

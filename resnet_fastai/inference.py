@@ -15,22 +15,44 @@ def pick_device(name="auto"):
     return name
 
 
-class Classifier:
-    """`Classifier.load(run_or_weights)`; `.predict(images)` -> (class names, probabilities)."""
+def frozen_graph(model, batch_size, size, dtype):
+    """The model traced at (batch_size, 3, size, size), channels-last, frozen (BatchNorm folded
+    into the convolutions) and run by oneDNN's graph fuser, under autocast to `dtype` if given:
+    the CPU path (ResNet-101 at 224 px, batches of 16: 10 ms per crop in bf16 against 20 eager;
+    BENCHMARKS.md)."""
+    import warnings
+    import torch
+    torch.jit.enable_onednn_fusion(True)
+    x = torch.zeros(batch_size, 3, size, size).contiguous(memory_format=torch.channels_last)
+    with warnings.catch_warnings(), torch.inference_mode():
+        warnings.simplefilter("ignore", FutureWarning)          # torch.jit's deprecation notice
+        with torch.autocast("cpu", dtype=dtype or torch.bfloat16, enabled=dtype is not None, cache_enabled=False):
+            graph = torch.jit.freeze(torch.jit.trace(model, x))
+            for _ in range(2):                                   # the profiling runs that fuse the graph
+                graph(x)
+    return graph
 
-    def __init__(self, model, classes, presize, size, batch_size=16, precision="fp32"):
+
+class Classifier:
+    """`Classifier.load(run_or_weights)`; `.predict(images)` -> (class names, probabilities).
+    On a CPU the network runs as a frozen oneDNN graph (`frozen_graph`) on batches padded to
+    `batch_size` (one shape, traced once); elsewhere as the eager module."""
+
+    def __init__(self, model, classes, presize, size, batch_size=16, precision="fp32", frozen=True):
         import torch
         # channels-last halves the CPU time of oneDNN's convolutions (measured: BENCHMARKS.md)
         self.model, self.classes = model.eval().to(memory_format=torch.channels_last), list(classes)
         self.precision = precision
         self.presize, self.size, self.batch_size = presize, size, batch_size
+        self.frozen, self.graph = frozen, None                   # built at the first CPU batch
         from .recipe import validation_pipelines
         self.item, self.batch = validation_pipelines(presize, size)
 
     @classmethod
-    def load(cls, path, device="auto", precision="fp32"):
+    def load(cls, path, device="auto", precision="fp32", frozen=True):
         """`path`: a run folder, or its classifier.pth (classifier.json beside it); `device` cpu,
-        cuda or auto (see pick_device); `precision` bf16 or fp16 runs the network under autocast."""
+        cuda or auto (see pick_device); `precision` bf16 or fp16 runs the network under autocast;
+        `frozen` False keeps the eager module on a CPU too."""
         import torch
         from fastai.vision.all import create_vision_model
         from .recipe import ARCHS
@@ -48,7 +70,7 @@ class Classifier:
             model.load_state_dict(state)
         except Exception as err:  # torch raises several types for a corrupt or foreign file
             raise ValueError(f"cannot load classifier weights {weights}: {err}") from None
-        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"], precision=precision)
+        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"], precision=precision, frozen=frozen)
 
     def preprocess(self, images):
         import torch
@@ -62,11 +84,21 @@ class Classifier:
         out = []
         device = next(self.model.parameters()).device
         dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(self.precision)
-        with torch.inference_mode(), torch.autocast(device.type, dtype=dtype or torch.bfloat16, enabled=dtype is not None):
+        if self.frozen and device.type == "cpu" and len(images) and self.graph is None:
+            self.graph = frozen_graph(self.model, self.batch_size, self.size, dtype)
+        with torch.inference_mode(), torch.autocast(device.type, dtype=dtype or torch.bfloat16, enabled=dtype is not None,
+                                                    cache_enabled=False):
             for start in range(0, len(images), self.batch_size):
                 x = self.preprocess(images[start:start + self.batch_size])
                 x = x.to(device).contiguous(memory_format=torch.channels_last)
-                out.append(torch.softmax(self.model(x).float(), -1).cpu().numpy())
+                n = len(x)
+                if self.graph is not None:              # pad to the traced batch
+                    x = torch.cat([x, x.new_zeros((self.batch_size - n, *x.shape[1:]))]).contiguous(
+                        memory_format=torch.channels_last)
+                    logits = self.graph(x)[:n]
+                else:
+                    logits = self.model(x)
+                out.append(torch.softmax(logits.float(), -1).cpu().numpy())
         return np.concatenate(out) if out else np.zeros((0, len(self.classes)))
 
     def predict(self, images):

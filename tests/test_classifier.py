@@ -139,6 +139,18 @@ def test_loaded_classifier_predicts_like_the_learner(trained_run, digits_folder)
     assert names == [clf.classes[i] for i in ref.argmax(1)]
 
 
+@pytest.mark.parametrize("precision,tolerance", [("fp32", 1e-5), ("bf16", 2e-2)])
+def test_frozen_cpu_graph_equals_the_eager_network(trained_run, precision, tolerance):
+    """The CPU path (frozen oneDNN graph, batches padded to 16) against the eager module, on 20
+    crops (a full batch and a padded one)."""
+    from resnet_fastai import Classifier
+    images = [np.random.default_rng(i).integers(0, 255, (30 + i, 20 + 2 * i, 3), np.uint8) for i in range(20)]
+    frozen = Classifier.load(trained_run, device="cpu", precision=precision).probabilities(images)
+    eager = Classifier.load(trained_run, device="cpu", precision=precision, frozen=False).probabilities(images)
+    assert frozen.shape == eager.shape == (20, 5)
+    np.testing.assert_allclose(frozen, eager, atol=tolerance)
+
+
 def test_missing_weights_are_a_clear_error(tmp_path):
     from resnet_fastai import Classifier
     with pytest.raises(FileNotFoundError, match="resnet_fastai.train"):

@@ -16,7 +16,9 @@ import numpy as np
 import kitti
 from kitti.io import write_text_atomic
 
-STAGES = ("load", "fov", "voxelize", "vfe", "middle", "rpn", "postprocess", "total")
+# total: load + fov + voxelize + network + postprocess, the network as predict runs it (one
+# function); vfe, middle and rpn split the network, each timed on its own (so they sum to more)
+STAGES = ("load", "fov", "voxelize", "vfe", "middle", "rpn", "network", "postprocess", "total")
 
 
 def conv_gflop(positions, k, cin, cout):
@@ -55,7 +57,8 @@ def gflop_per_stage(config, n_points, n_voxels, n_columns):
     anchors = len(config["anchor"]["yaws_deg"])
     g_rpn += 2 * H2 * W2 * 3 * up * 8 * anchors / 1e9
     dense_middle = conv_gflop(d1 * H * W, 27, vfe[-1], m[0]) + dense_rest
-    return {"vfe": g_vfe, "middle": g_middle, "rpn": g_rpn, "total": g_vfe + g_middle + g_rpn,
+    return {"vfe": g_vfe, "middle": g_middle, "rpn": g_rpn, "network": g_vfe + g_middle + g_rpn,
+            "total": g_vfe + g_middle + g_rpn,
             "dense_middle_equivalent": dense_middle}
 
 
@@ -104,6 +107,8 @@ def time_inference(config, weights, data, ids, precision, repeats):
     def rpn(x):
         return model.rpn(x, training=False)
 
+    network = tf.function(lambda inputs: model(inputs, training=False), reduce_retracing=True)   # as Detector
+
     rows, sizes = [], []
     for repeat in range(repeats + 1):        # pass 0 warms up (traces the functions for every frame's sizes)
         for frame in ids:
@@ -119,7 +124,15 @@ def time_inference(config, weights, data, ids, precision, repeats):
             v = voxelize(points, config)
             t["voxelize"] = time.perf_counter() - s
             inputs = {k: tf.constant(x[None]) for k, x in v.items()}
+            s = time.perf_counter()                      # first, as predict runs it, straight after voxelize
+            score, regression = network(inputs)
+            score, regression = score[0].numpy(), regression[0].numpy()
+            t["network"] = time.perf_counter() - s
             s = time.perf_counter()
+            boxes, scores = detect(score, regression, anchors, config)
+            to_kitti_objects(boxes, scores, calib, shape)
+            t["postprocess"] = time.perf_counter() - s
+            s = time.perf_counter()                      # then the network's parts, each alone
             vf = vfe(inputs)
             vf.numpy()
             t["vfe"] = time.perf_counter() - s
@@ -128,14 +141,9 @@ def time_inference(config, weights, data, ids, precision, repeats):
             folded.numpy()
             t["middle"] = time.perf_counter() - s
             s = time.perf_counter()
-            score, regression = rpn(folded)
-            score, regression = score[0].numpy(), regression[0].numpy()
+            rpn(folded)[0].numpy()
             t["rpn"] = time.perf_counter() - s
-            s = time.perf_counter()
-            boxes, scores = detect(score, regression, anchors, config)
-            to_kitti_objects(boxes, scores, calib, shape)
-            t["postprocess"] = time.perf_counter() - s
-            t["total"] = sum(t.values())
+            t["total"] = sum(t[k] for k in ("load", "fov", "voxelize", "network", "postprocess"))
             if repeat:
                 rows.append(t)
                 columns = [len(c.index) for c in model.middle.columns(inputs["coords"], inputs["num_points"] > 0)]
