@@ -220,7 +220,7 @@ class ConvBNReLU(layers.Layer):
                                       initializer="he_normal", name="kernel")
 
     def call(self, x, training=False, background=None, columns=None):
-        """Dense: x (B, [D,] H, W, C). On active columns (columns.py, 3D, stride and padding 1 in
+        """Dense: x (B, [D,] H, W, C). On stored columns (columns.py, 3D, stride and padding 1 in
         y and x): x (N, D, C) stored columns and their `background` (D, C) -> both, convolved."""
         if columns is not None:
             return self.call_columns(x, background, columns, training)
@@ -232,7 +232,7 @@ class ConvBNReLU(layers.Layer):
         padding), all depths: one matmul with the kernel laid out along depth (`depth_kernel`)
         gives every output depth. The background goes through the same arithmetic."""
         if self.strides[1:] != (1, 1) or self.padding[1:] != (1, 1):
-            raise ValueError("active columns need stride 1 and padding 1 in y and x")
+            raise ValueError("stored columns need stride 1 and padding 1 in y and x")
         depth, channels = x.shape[1], x.shape[2]
         rows = tf.concat([x, background[None], tf.zeros_like(background)[None]], 0)    # (N + 2, D, C)
         kernel = self.depth_kernel(depth, x.dtype)
@@ -303,7 +303,7 @@ class SparseConv3DBNReLU(layers.Layer):
         return tf.concat([batch, out], -1), valid
 
     def call(self, features, coords, voxel_mask, training=False, columns=None):
-        """Dense (B, D', H, W, cout); or on active columns (columns.py): the stored columns
+        """Dense (B, D', H, W, cout); or on stored columns (columns.py): those
         (N, D', cout) and the background (D', cout)."""
         if columns is None:
             return tf.nn.relu(self.bn(self.convolve(features, coords, voxel_mask), training=training))

@@ -40,7 +40,7 @@ class MiddleLayers(layers.Layer):
     """Conv3D(128, 64, 3, (2,1,1), (1,1,1)); Conv3D(64, 64, 3, 1, (0,1,1)); Conv3D(64, 64, 3,
     (2,1,1), (1,1,1)); each + BN + ReLU; then (D, C) folded into channels (2.1.2).
 
-    `mode` "sparse" computes them on the active columns only (columns.py: exact, the same
+    `mode` "sparse" computes them on the stored columns only (columns.py: exact, the same
     weights), "dense" on the whole grid."""
 
     def __init__(self, channels, grid, bn_statistics="frame", mode="sparse", **kwargs):
@@ -123,8 +123,8 @@ class VoxelNet(keras.Model):
         # BatchNorm statistics at inference and validation: each frame's own or the moving averages
         bn = config["inference"].get("batchnorm", "frame")        # run configs of older code lack it
         self.feature_net = FeatureNet(config["vfe_channels"], bn)
-        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn,
-                                   config.get("middle", "dense"))   # run configs of older code lack it
+        # run configs of older code lack "middle": sparse is exact, so they get it too
+        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn, config.get("middle", "sparse"))
         self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell, bn)
 
     def call(self, inputs, training=False):
