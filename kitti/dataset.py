@@ -54,6 +54,19 @@ class Dataset:
     def labels(self, frame_id):
         return read_labels(self.path("label_2", frame_id, ".txt"))
 
+    def check_frame(self, frame_id, labels=True):
+        """Every file of a frame there and readable, without decoding the image or the whole
+        cloud: calibration and labels parsed, the scan's size a whole number of points, the
+        image's header read. The first problem raises, naming the file (and line)."""
+        scan = self.path("velodyne", frame_id, ".bin")
+        if scan.stat().st_size % 16:
+            raise KittiFormatError(scan, f"velodyne scan is {scan.stat().st_size} bytes, not a multiple of 16 "
+                                         "(4 float32 per point: x, y, z, reflectance)")
+        self.calib(frame_id)
+        self.image_shape(frame_id)
+        if labels:
+            self.labels(frame_id)
+
     def has_labels(self, frame_id):
         return (self.part / "label_2" / f"{check_frame_id(frame_id)}.txt").is_file()
 

@@ -62,6 +62,33 @@ def bad(tmp_path_factory):
     return root
 
 
+@pytest.fixture(scope="module")
+def broken_root(sample_root, tmp_path_factory):
+    """The sample frames (linked), with frame 000001's labels and 000002's scan malformed."""
+    root = tmp_path_factory.mktemp("broken")
+    for kind in ("velodyne", "image_2", "calib", "label_2"):
+        (root / "training" / kind).mkdir(parents=True)
+        for f in (sample_root / "training" / kind).iterdir():
+            (root / "training" / kind / f.name).symlink_to(f)
+    (root / "training" / "label_2" / "000001.txt").unlink()
+    (root / "training" / "label_2" / "000001.txt").write_text("Car 0.00 0 -1.5 10 20 30\n")
+    (root / "training" / "velodyne" / "000002.bin").unlink()
+    (root / "training" / "velodyne" / "000002.bin").write_bytes(b"\0" * 20)
+    (root / "one.txt").write_text("000000\n000001\n")
+    (root / "two.txt").write_text("000000\n000002\n")
+    return root
+
+
+@pytest.mark.parametrize("split, needle", [("one.txt", "000001.txt, line 1: 7 fields"),
+                                           ("two.txt", "000002.bin: velodyne scan is 20 bytes")])
+def test_train_names_a_malformed_frame_before_writing(broken_root, split, needle, tmp_path):
+    out = tmp_path / "out"
+    proc = run(["-m", "voxelnet_keras.train", "--config", "small", "--data-root", str(broken_root), "--split",
+                str(broken_root / split), "--out", str(out), "--epochs", "1"])
+    _one_line_exit_2(proc, needle)
+    assert not out.exists()
+
+
 USER_ERRORS = [
     ("train: no data root", ["-m", "voxelnet_keras.train", "--data-root", "{bad}/nowhere", "--out", "{out}"],
      "does not exist"),

@@ -94,14 +94,14 @@ def batch_plan(train_cfg, batch_size, accum_steps, replicas=1):
 
 
 def check_frames(data, split):
-    """The split's ids, each with its velodyne, image_2, calib and label_2 files, or the first
-    that is missing named (before a run writes anything, and before hours of training)."""
+    """The split's ids, each with readable velodyne, image_2, calib and label_2 files, or the
+    first that is missing or malformed named (before a run writes anything, and before hours of
+    training: a bad file found by the input pipeline mid-epoch would stop the run there)."""
     ids = data.ids(split)
     if not ids:
         raise ValueError(f"split {split!r} of {data.root} lists no frames")
     for frame in ids:
-        for kind, suffix in (("velodyne", ".bin"), ("image_2", ".png"), ("calib", ".txt"), ("label_2", ".txt")):
-            data.path(kind, frame, suffix)
+        data.check_frame(frame)
     return ids
 
 
