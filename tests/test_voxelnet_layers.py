@@ -224,3 +224,22 @@ def test_batchnorm_with_background_equals_batchnorm_of_the_whole_grid(training):
     if training:                                         # the averages (momentum 0) take the whole grid's
         np.testing.assert_allclose(bn.moving_mean.numpy(), mean, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(bn.moving_var.numpy(), var, rtol=1e-4)
+
+
+def test_rpn_heads_equal_the_1x1_convolutions_of_the_concatenated_maps():
+    """The heads read the up-sampled maps one by one (the patch deconvolutions' before their
+    depth_to_space): the same as concatenating the laid-out maps and applying the two Conv2D."""
+    from voxelnet_keras.model import RPN
+    rng = np.random.default_rng(4)
+    rpn = RPN([[8, 2], [8, 2], [16, 2]], 8, 2)
+    x = tf.constant(rng.normal(size=(2, 16, 24, 6)), tf.float32)
+    score, regression = rpn(x, training=True)
+    maps, y = [], x
+    for block, up in zip(rpn.blocks, rpn.ups):
+        for conv in block:
+            y = conv(y, training=True)
+        maps.append(up(y, training=True))
+    joined = tf.concat(maps, -1)
+    assert joined.shape == (2, 8, 12, 24)
+    np.testing.assert_allclose(score.numpy(), rpn.score(joined).numpy(), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(regression.numpy(), rpn.regression(joined).numpy(), rtol=1e-5, atol=1e-5)

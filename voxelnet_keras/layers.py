@@ -261,7 +261,8 @@ class ConvBNReLU(layers.Layer):
 
 class PatchDeconvBNReLU(layers.Layer):
     """Transposed convolution with kernel == stride and no padding (each input cell paints its
-    own k x k patch), as one matmul and depth_to_space; then BatchNorm + ReLU."""
+    own k x k patch), as one matmul and depth_to_space; then BatchNorm + ReLU (on the patches
+    before they are laid out: the same values per channel, so the same statistics)."""
 
     def __init__(self, filters, stride, bn_statistics="frame", **kwargs):
         super().__init__(**kwargs)
@@ -269,9 +270,14 @@ class PatchDeconvBNReLU(layers.Layer):
         self.linear = layers.Dense(filters * stride * stride, use_bias=False)
         self.bn = BatchNorm(inference_statistics=bn_statistics)
 
-    def call(self, x, training=False):
-        y = tf.nn.depth_to_space(self.linear(x), self.stride)
-        return tf.nn.relu(self.bn(y, training=training))
+    def call(self, x, training=False, patches=False):
+        """(B, h s, w s, F); with `patches`, the same values before depth_to_space, (B, h, w, s s F),
+        for a pointwise layer that can be applied first (the RPN's heads)."""
+        y = self.linear(x)
+        shape = tf.shape(y)
+        y = tf.reshape(y, [shape[0], shape[1], shape[2] * self.stride ** 2, self.filters])
+        y = tf.reshape(tf.nn.relu(self.bn(y, training=training)), shape)
+        return y if patches else tf.nn.depth_to_space(y, self.stride)
 
 
 class SparseConv3DBNReLU(layers.Layer):

@@ -96,22 +96,25 @@ class RPN(layers.Layer):
 
     def call(self, x, training=False):
         outputs = []
-        for block, up in zip(self.blocks, self.ups):
+        for i, (block, up) in enumerate(zip(self.blocks, self.ups)):
             for conv in block:
                 x = conv(x, training=training)
-            outputs.append(up(x, training=training))
-        return self.heads(outputs)
+            outputs.append(up(x, training=training, patches=True) if i else up(x, training=training))
+        return self.heads(outputs, [1] + [up.stride for up in self.ups[1:]])
 
-    def heads(self, outputs):
+    def heads(self, outputs, strides):
         """The 1x1 score and regression convolutions of the concatenated up-sampled maps, as one
-        matmul per map summed in float32 (no concatenated copy): (B, H, W, A) and (B, H, W, 7A)."""
+        matmul per map (the patch deconvolutions' before their depth_to_space, which then lays
+        out 8A channels instead of 256), summed in float32: (B, H, W, A) and (B, H, W, 7A)."""
         kernel = tf.concat([self.score.kernel, self.regression.kernel], -1)[0, 0]         # (3 * up, 8A)
         bias = tf.cast(tf.concat([self.score.bias, self.regression.bias], 0), tf.float32)
-        parts = tf.split(kernel, [o.shape[-1] for o in outputs], axis=0)
-        y = bias + sum(tf.cast(tf.matmul(tf.reshape(o, [-1, o.shape[-1]]), tf.cast(k, o.dtype)), tf.float32)
-                       for o, k in zip(outputs, parts))
-        shape = tf.shape(outputs[0])
-        y = tf.reshape(y, tf.concat([shape[:3], [kernel.shape[1]]], 0))
+        channels = [up.filters for up in self.ups]
+        y = bias
+        for o, k, stride, c in zip(outputs, tf.split(kernel, channels, axis=0), strides, channels):
+            part = tf.cast(tf.matmul(tf.reshape(o, [-1, c]), tf.cast(k, o.dtype)), tf.float32)
+            shape = tf.shape(o)
+            part = tf.reshape(part, tf.concat([shape[:3], [stride * stride * kernel.shape[1]]], 0))
+            y = y + (tf.nn.depth_to_space(part, stride) if stride > 1 else part)
         return y[..., :self.score.filters], y[..., self.score.filters:]
 
 
