@@ -202,7 +202,7 @@ def pipeline_one_core(config_name, root, split, frames):
 
 
 def main(argv=None):
-    from kitti.cli import command_parser
+    from kitti.cli import command_parser, fail
     p = command_parser("python -m voxelnet_keras.bench",
                        "Benchmark VoxelNet: milliseconds and GFLOP per stage, a training step and the input "
                        "pipeline, written to --json (and BENCHMARKS.md).",
@@ -222,8 +222,13 @@ def main(argv=None):
     config = load_config(args.config)
     if args.middle:
         config["middle"] = args.middle
-    data = kitti.Dataset(args.data_root)
-    ids = data.ids(args.split)
+    try:
+        data = kitti.Dataset(args.data_root)
+        ids = data.ids(args.split)
+        for frame in ids:
+            data.check_frame(frame, labels=False)
+    except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
+        fail(err)
     ms, sizes, _ = time_inference(config, args.weights, data, ids, args.precision, args.repeats)
     points, real, voxels, *columns = (int(np.median([s[i] for s in sizes])) for i in range(len(sizes[0])))
     gflop = gflop_per_stage(config, real, voxels, columns)
