@@ -14,12 +14,11 @@ from kitti.io import write_text_atomic
 REPO = Path(__file__).resolve().parent
 CACHE = REPO / ".cache" / "demo"
 FRAMES = 130
-DEMO_VERSION = 3             # raise it when the demo's models or recipe change: older caches are retrained
-# 45 epochs of the 65 training frames without augmentation (2,925 Adam steps, about 8 minutes here since
-# the sparse middle layers): the demo's first run stays within 15 minutes, and the model fits the frames
-# it shows (000123 is one of them); the demo config's own 45 augmented epochs are for larger synthetic
-# sets (README).
-VOXELNET_ARGS = ["--config", "demo", "--split", "train", "--seed", "0", "--epochs", "45", "--no-augment"]
+DEMO_VERSION = 2             # raise it when the demo's models or recipe change: older caches are retrained
+# 30 epochs of the 65 training frames without augmentation (1,950 Adam steps, about 9 minutes here): the
+# demo's first run stays within 15 minutes, and the model fits the frames it shows (000123 is one of
+# them); the demo config's own 45 augmented epochs are for larger synthetic sets (README).
+VOXELNET_ARGS = ["--config", "demo", "--split", "train", "--seed", "0", "--epochs", "30", "--no-augment"]
 CLASSIFIER_ARGS = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "6", "--stage1-lr", "3e-3",
                    "--stage2-epochs", "2", "--stage2-lr", "1e-4:1e-3", "--presize", "96", "--size", "64",
                    "--bs", "32", "--lr-find-iters", "30", "--workers", "0"]   # TensorFlow is loaded: no fork
