@@ -1,7 +1,7 @@
 """Torch DDP through fastai's own support (`Learner.distrib_ctx`, HF Accelerate underneath),
 for runs launched by `torchrun --nproc_per_node N -m resnet_fastai.train ...` or
 `accelerate launch`: each process trains on its share of every epoch, gradients are averaged
-across processes, rank 0 alone writes the run folder."""
+across processes, lr_find runs on rank 0 alone, rank 0 alone writes the run folder."""
 import os
 from contextlib import nullcontext
 
@@ -26,7 +26,7 @@ def start_processes():
 
 
 def ddp(learn):
-    """The context every fit (and lr_find) runs in: plain on one process, DDP on several. On
+    """The context every fit_one_cycle runs in: plain on one process, DDP on several. On
     GPUs: NCCL and SyncBatchNorm (statistics over the whole batch, as on one GPU). Without GPUs:
     gloo, and BatchNorm statistics per process (PyTorch's SyncBatchNorm is GPU-only)."""
     if world()[1] == 1:

@@ -18,8 +18,8 @@ def matmul_kernel_gradients_needed():
 
 
 class BatchNorm(layers.Layer):
-    """BatchNorm over the last axis, statistics in float32 (float64 for float64 input) over every other axis (for the VFE, a
-    flat list of real points, so padding never enters them).
+    """BatchNorm over the last axis, statistics in float32 (float64 for float64 input) over
+    every other axis (for the VFE, a flat list of real points, so padding never enters them).
 
     Training normalises by the batch's statistics and updates the moving averages. Inference
     (and validation, which must see what inference sees) uses `inference_statistics`: "frame",
@@ -55,6 +55,7 @@ class BatchNorm(layers.Layer):
         return self.fused_with_background(x, background, background_count)
 
     def composed(self, x, training, background=None, background_count=None):
+        """Plain TensorFlow ops: float64 checks, and training on a sparse grid."""
         stats = tf.float64 if x.dtype == tf.float64 else tf.float32
         x32 = tf.cast(x, stats)
         axes = list(range(len(x.shape) - 1))
