@@ -25,7 +25,7 @@ def conv_gflop(positions, k, cin, cout):
     return 2 * positions * k * cin * cout / 1e9
 
 
-def gflop_per_stage(config, n_points, n_voxels, n_columns):
+def gflop_per_stage(config, n_points, n_voxels, n_columns, middle="sparse"):
     """Multiply-adds x 2 of what the network computes as it runs: the first middle layer on the
     voxels, the other two on their `n_columns` stored columns (sparse) or the whole grid (dense)."""
     from .config import grid_shape
@@ -42,7 +42,7 @@ def gflop_per_stage(config, n_points, n_voxels, n_columns):
     dense_rest = conv_gflop(d2 * H * W, 27, m[0], m[1]) + conv_gflop(d3 * H * W, 27, m[1], m[2])
     # sparse: one (9 D C) x (D' F) matmul per stored column and layer (columns.py)
     sparse_rest = (2 * n_columns[1] * 9 * d1 * m[0] * d2 * m[1] + 2 * n_columns[2] * 9 * d2 * m[1] * d3 * m[2]) / 1e9
-    g_middle = g_first + (sparse_rest if config.get("middle", "dense") == "sparse" else dense_rest)
+    g_middle = g_first + (sparse_rest if middle == "sparse" else dense_rest)
     g_rpn, h, w, cin = 0.0, H, W, d3 * m[2]
     ups = []
     for c, n in config["rpn"]["blocks"]:
@@ -229,13 +229,14 @@ def main(argv=None):
             data.check_frame(frame, labels=False)
     except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
         fail(err)
-    ms, sizes, _ = time_inference(config, args.weights, data, ids, args.precision, args.repeats)
+    ms, sizes, model = time_inference(config, args.weights, data, ids, args.precision, args.repeats)
     points, real, voxels, *columns = (int(np.median([s[i] for s in sizes])) for i in range(len(sizes[0])))
-    gflop = gflop_per_stage(config, real, voxels, columns)
+    middle = model.middle.mode                   # as the model runs (older configs: its default)
+    gflop = gflop_per_stage(config, real, voxels, columns, middle)
     peak = matmul_peak_tflops(args.precision)
     floor_ms = gflop["total"] / peak
     result = {"command": "voxelnet_keras.bench", "config": args.config, "precision": args.precision,
-              "middle": config.get("middle", "dense"), "frames": len(ids), "repeats": args.repeats, "ms": ms,
+              "middle": middle, "frames": len(ids), "repeats": args.repeats, "ms": ms,
               "gflop": gflop, "matmul_peak_tflops": peak, "floor_ms": floor_ms,
               "ratio_to_floor": ms["total"] / floor_ms,
               "median_points_in_view": points, "median_voxels": voxels, "median_active_columns": columns,

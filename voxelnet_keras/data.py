@@ -75,14 +75,12 @@ def epoch_order(n, seed, epoch, shuffle, step_frames=1, skip_steps=0, worker=0, 
     return mine[mine >= 0]
 
 
-def tf_dataset(source, ids, batch_size, shuffle=False, epoch=0, skip=0, order=None):
-    """tf.data pipeline over `ids`; voxel counts are padded per batch (padding has 0 points).
-    The order is seeded by (seed, epoch); `skip` leaves out its first frames (a resumed epoch);
-    `order` (indices into ids, from `epoch_order`) replaces both."""
+def tf_dataset(source, ids, batch_size, epoch=0, order=None):
+    """tf.data pipeline over `ids` in `order` (indices into ids, e.g. from `epoch_order`; default
+    as listed); `epoch` seeds the augmentation. Voxel counts are padded per batch (padding has 0 points)."""
     from .backend import tf
     T = source.config["max_points_per_voxel"]
-    if order is None:
-        order = epoch_order(len(ids), source.seed, epoch, shuffle)[skip:]
+    order = np.arange(len(ids)) if order is None else order
 
     def generate():
         for i in order:

@@ -1,8 +1,9 @@
 """--strategy default|mirrored|multiworker -> a tf.distribute strategy, and who writes the run.
 
 mirrored: MirroredStrategy over this machine's GPUs (or, without GPUs, over the logical CPU
-devices that VOXELNET_CPU_DEVICES asks backend.py for: a check of the wiring, no faster). multiworker: MultiWorkerMirroredStrategy across the machines
-that TF_CONFIG lists. The training loop is the same for all three (train.py)."""
+devices that VOXELNET_CPU_DEVICES asks backend.py for: a check of the wiring, no faster).
+multiworker: MultiWorkerMirroredStrategy across the machines that TF_CONFIG lists. The training
+loop is the same for all three (train.py)."""
 import json
 import os
 

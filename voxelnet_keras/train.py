@@ -262,18 +262,17 @@ def main(argv=None):
                 "val_neg_above": neg_above, "val_boxes_per_frame": float(np.mean(boxes)), "val_bev_ap": ap}
 
     step_frames = micro * replicas // workers                          # frames per step on this worker
-    steps = len(epoch_order(len(ids), args.seed, 1, True, step_frames, 0, worker_index, workers, replicas > 1))
-    steps = math.ceil(steps / step_frames)
     last_save = time.perf_counter()
     for epoch in range(int(done.numpy()) + 1, epochs + 1):
         lr = learning_rate(train_cfg, epoch, epochs)
         optimizer.learning_rate.assign(lr)
         print(f"Epoch {epoch}/{epochs} (lr {lr:g}, {replicas} replica(s) x micro-batch {micro} x {accum} accumulated)")
-        bar = keras.utils.Progbar(steps, stateful_metrics=["loss", "cls", "reg"])
         skip, saved = int(in_epoch.numpy()), partial.numpy()
+        order = epoch_order(len(ids), args.seed, epoch, True, step_frames, skip, worker_index, workers, replicas > 1)
+        steps = skip + math.ceil(len(order) / step_frames)
+        bar = keras.utils.Progbar(steps, stateful_metrics=["loss", "cls", "reg"])
         sums, counts, norm_sum, n_norms = saved[:3].copy(), saved[3:7].copy(), saved[7], int(saved[8])
         start, pending, since_save = time.perf_counter() - saved[9], 0, 0
-        order = epoch_order(len(ids), args.seed, epoch, True, step_frames, skip, worker_index, workers, replicas > 1)
         batches = strategy.distribute_datasets_from_function(
             lambda _: tf_dataset(source, ids, micro, epoch=epoch, order=order))
         for step, batch in enumerate(batches, skip + 1):
