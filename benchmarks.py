@@ -51,7 +51,9 @@ def render(paths):
                       f"rate measured in the same run): **{r['ratio_to_floor']:.1f}x the floor**",
                       f"- middle layers `{r['middle']}`: {r['gflop']['middle']:.1f} GFLOP as run "
                       f"({r['gflop']['dense_middle_equivalent']:.0f} dense); median stored columns per layer "
-                      f"{' / '.join(map(str, r['median_active_columns']))} of {r['grid_columns']}",
+                      f"{' / '.join(map(str, r['median_active_columns']))} of {r['grid_columns']}"
+                      + (f"; RPN block 1 and its up-sampling {' / '.join(map(str, r['median_rpn_columns']))} of "
+                         f"{r['rpn_grid_columns']}" if r.get("median_rpn_columns") else ""),
                       f"- training step, batch 1: {r.get('train_step_ms_batch1', float('nan')):.0f} ms",
                       f"- input pipeline on one core: {r['pipeline_frames_per_s']['one_core']:.1f} frames/s",
                       f"- peak resident memory: {r['peak_memory_mb']:.0f} MB",

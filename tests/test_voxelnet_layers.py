@@ -116,7 +116,8 @@ def _dense_and_sparse(config_name, precision):
 @pytest.mark.parametrize("frame", ["000000", "000001"])
 def test_sparse_middle_layers_equal_dense(sample_root, frame):
     """Exact in float64: scores, boxes' regression, loss, and every kernel's gradient (training
-    mode: batch statistics) on real frames; the background columns never stored agree too."""
+    mode: batch statistics) on real frames, the middle layers and the RPN's first block on
+    stored columns against the whole grid; the background columns never stored agree too."""
     import keras
     from voxelnet_keras.data import FrameSource
     try:
@@ -144,18 +145,23 @@ def test_sparse_middle_layers_equal_dense(sample_root, frame):
 
 
 def test_sparse_middle_layers_agree_with_dense_in_bf16_at_paper_grid(sample_root):
-    """At the paper grid in bf16 (inference): the folded grid the RPN reads agrees to bf16 rounding."""
+    """At the paper grid in bf16 (inference): the folded grid the RPN reads, and the scores, agree
+    to bf16 rounding."""
     import keras
+    from voxelnet_keras.columns import to_dense
     from voxelnet_keras.data import FrameSource
     try:
         config, models = _dense_and_sparse("paper", "mixed_bfloat16")
         example = FrameSource(sample_root, config).example("000001")
-        grids = {}
+        grids, scores = {}, {}
         for mode, model in models.items():
             point_mask = tf.range(example["features"].shape[1])[None, None] < example["num_points"][None, :, None]
             voxels = model.feature_net(tf.constant(example["features"][None]), point_mask)
-            grids[mode] = model.middle(tf.cast(voxels, "bfloat16"), tf.constant(example["coords"][None]),
-                                       tf.constant(example["num_points"][None] > 0)).numpy().astype(np.float32)
+            grid = model.middle(tf.cast(voxels, "bfloat16"), tf.constant(example["coords"][None]),
+                                tf.constant(example["num_points"][None] > 0))
+            grids[mode] = (to_dense(*grid) if mode == "sparse" else grid).numpy().astype(np.float32)
+            scores[mode] = model({k: tf.constant(example[k][None]) for k in ("features", "coords", "num_points")}
+                                 )[0].numpy().astype(np.float32)
     finally:
         keras.mixed_precision.set_dtype_policy("float32")
     dense, sparse = grids["dense"], grids["sparse"]
@@ -163,6 +169,12 @@ def test_sparse_middle_layers_agree_with_dense_in_bf16_at_paper_grid(sample_root
     # bf16 keeps 8 significant bits: a few units in the last place of the largest value
     assert np.abs(sparse - dense).max() <= 2 ** -5 * np.abs(dense).max()
     assert np.mean(np.abs(sparse - dense)) < 1e-3 * np.abs(dense).mean() + 1e-3
+    # the score logits after the RPN (its first block on stored columns in one, oneDNN's bf16
+    # convolutions in the other: 20 layers of bf16 rounding in different orders)
+    dense, sparse = scores["dense"], scores["sparse"]
+    assert dense.shape == sparse.shape == (1, 200, 176, 2)
+    assert np.abs(sparse - dense).max() <= 2 ** -4 * np.abs(dense).max()
+    assert np.mean(np.abs(sparse - dense)) < 0.01 * np.abs(dense).mean()
 
 
 def test_stored_columns_cover_every_cell_that_differs_from_the_background():

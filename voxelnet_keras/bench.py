@@ -27,7 +27,9 @@ def conv_gflop(positions, k, cin, cout):
 
 def gflop_per_stage(config, n_points, n_voxels, n_columns, middle="sparse"):
     """Multiply-adds x 2 of what the network computes as it runs: the first middle layer on the
-    voxels, the other two on their `n_columns` stored columns (sparse) or the whole grid (dense)."""
+    voxels; the other two, the RPN's first block and its up-sampling convolution on their
+    `n_columns` stored columns (sparse; one count per layer, middle layers first) or the whole
+    grid (dense)."""
     from .config import grid_shape
     D, H, W = grid_shape(config)
     vfe = config["vfe_channels"]
@@ -43,16 +45,18 @@ def gflop_per_stage(config, n_points, n_voxels, n_columns, middle="sparse"):
     # sparse: one (9 D C) x (D' F) matmul per stored column and layer (columns.py)
     sparse_rest = (2 * n_columns[1] * 9 * d1 * m[0] * d2 * m[1] + 2 * n_columns[2] * 9 * d2 * m[1] * d3 * m[2]) / 1e9
     g_middle = g_first + (sparse_rest if middle == "sparse" else dense_rest)
+    sparse = middle == "sparse"
     g_rpn, h, w, cin = 0.0, H, W, d3 * m[2]
     ups = []
-    for c, n in config["rpn"]["blocks"]:
+    for b, (c, n) in enumerate(config["rpn"]["blocks"]):
         h, w = h // 2, w // 2
-        g_rpn += conv_gflop(h * w, 9, cin, c) + (n - 1) * conv_gflop(h * w, 9, c, c)
+        positions = n_columns[3:3 + n] if sparse and b == 0 else [h * w] * n
+        g_rpn += conv_gflop(positions[0], 9, cin, c) + sum(conv_gflop(p, 9, c, c) for p in positions[1:])
         ups.append((h, w, c))
         cin = c
     up = config["rpn"]["up_channels"]
     H2, W2 = H // 2, W // 2
-    g_rpn += conv_gflop(H2 * W2, 9, ups[0][2], up)
+    g_rpn += conv_gflop(n_columns[3 + config["rpn"]["blocks"][0][1]] if sparse else H2 * W2, 9, ups[0][2], up)
     g_rpn += sum(2 * hh * ww * c * up * (H2 // hh) ** 2 / 1e9 for hh, ww, c in ups[1:])
     anchors = len(config["anchor"]["yaws_deg"])
     g_rpn += 2 * H2 * W2 * 3 * up * 8 * anchors / 1e9
@@ -103,9 +107,12 @@ def time_inference(config, weights, data, ids, precision, repeats):
     def middle(voxel_features, coords, num_points):
         return model.middle(voxel_features, coords, num_points > 0, training=False)
 
-    @tf.function
-    def rpn(x):
-        return model.rpn(x, training=False)
+    @tf.function(reduce_retracing=True)
+    def rpn(grid):                                     # the middle layers' output as the network passes it
+        if model.middle.mode == "sparse":
+            rows, background, columns = grid
+            return model.rpn(rows, training=False, background=background, columns=columns)
+        return model.rpn(grid, training=False)
 
     network = tf.function(lambda inputs: model(inputs, training=False), reduce_retracing=True)   # as Detector
 
@@ -137,16 +144,17 @@ def time_inference(config, weights, data, ids, precision, repeats):
             vf.numpy()
             t["vfe"] = time.perf_counter() - s
             s = time.perf_counter()
-            folded = middle(vf, inputs["coords"], inputs["num_points"])
-            folded.numpy()
+            grid = middle(vf, inputs["coords"], inputs["num_points"])
+            (grid[0] if model.middle.mode == "sparse" else grid).numpy()
             t["middle"] = time.perf_counter() - s
             s = time.perf_counter()
-            rpn(folded)[0].numpy()
+            rpn(grid)[0].numpy()
             t["rpn"] = time.perf_counter() - s
             t["total"] = sum(t[k] for k in ("load", "fov", "voxelize", "network", "postprocess"))
             if repeat:
                 rows.append(t)
-                columns = [len(c.index) for c in model.middle.columns(inputs["coords"], inputs["num_points"] > 0)]
+                sets = model.middle.columns(inputs["coords"], inputs["num_points"] > 0)
+                columns = [len(c.index) for c in sets + model.rpn.columns(sets[-1])]
                 sizes.append((len(points), int(v["num_points"].sum()), len(v["coords"]), *columns))
     ms = {s: 1000 * float(np.median([r[s] for r in rows])) for s in STAGES}
     return ms, sizes, model
@@ -239,8 +247,9 @@ def main(argv=None):
               "middle": middle, "frames": len(ids), "repeats": args.repeats, "ms": ms,
               "gflop": gflop, "matmul_peak_tflops": peak, "floor_ms": floor_ms,
               "ratio_to_floor": ms["total"] / floor_ms,
-              "median_points_in_view": points, "median_voxels": voxels, "median_active_columns": columns,
-              "grid_columns": int(np.prod(grid_shape(config)[1:]))}
+              "median_points_in_view": points, "median_voxels": voxels, "median_active_columns": columns[:3],
+              "grid_columns": int(np.prod(grid_shape(config)[1:])), "median_rpn_columns": columns[3:],
+              "rpn_grid_columns": int(np.prod(grid_shape(config)[1:])) // 4}
     if not args.no_train_step:
         result["train_step_ms_batch1"] = time_training_step(config, data, ids, args.precision)
     result["pipeline_frames_per_s"] = {"one_core": pipeline_one_core(args.config, data.root, args.split, 30)}

@@ -5,7 +5,10 @@ ReLU(BN(0)), and a 3x3x3 convolution of a constant region gives another constant
 layer's output is stored as the (y, x) columns where it can differ from the background, each
 with all its depths, plus one background column (D, C) that stands for every other column:
 layer i (from 0) differs within i + 1 cells of a voxel, and, from the zero padding, within i
-cells of the grid's edge (the first layer scatters exactly). Exact, not approximate."""
+cells of the grid's edge (the first layer scatters exactly). Exact, not approximate. The RPN's
+first block (2D, its first convolution at stride 2) and its up-sampling convolution continue
+the same way (`next_columns`), until the second block needs the whole map."""
+import math
 from typing import NamedTuple
 
 from .backend import tf
@@ -42,20 +45,35 @@ def layer_columns(coords, voxel_mask, grid_hw, layers):
     return sets
 
 
-def neighbour_rows(index, previous):
-    """(N, 9) rows of `previous` at the 9 neighbours of each column (by flat index into its map,
-    padded all round with the zero row)."""
+def next_columns(previous, stride=1):
+    """The stored columns of a 2D 3x3 layer (padding 1, `stride`) that reads `previous`'s: the
+    cells whose window reaches a stored column or the zero padding (the RPN's first block)."""
+    B = tf.shape(previous.cell_map)[0]
+    differs = tf.cast(previous.cell_map != tf.shape(previous.index)[0], tf.float32)[..., None]
+    differs = tf.nn.max_pool2d(tf.pad(differs, [[0, 0], [1, 1], [1, 1], [0, 0]], constant_values=1.0),
+                               3, stride, "VALID")[..., 0]
+    H, W = tf.shape(differs)[1], tf.shape(differs)[2]
+    index = tf.cast(tf.where(differs > 0), tf.int32)
+    n = tf.shape(index)[0]
+    cell_map = tf.tensor_scatter_nd_update(tf.fill([B, H, W], n), index, tf.range(n))
+    return Columns(index, neighbour_rows(index, previous, stride), cell_map, B * H * W - n)
+
+
+def neighbour_rows(index, previous, stride=1):
+    """(N, 9) rows of `previous` at the 9 neighbours of each column (its 3x3 window at `stride`,
+    by flat index into the previous map, padded all round with the zero row)."""
     B, H, W = (tf.shape(previous.cell_map)[i] for i in range(3))
     n_previous = tf.shape(previous.index)[0]
     padded = tf.reshape(tf.pad(previous.cell_map, [[0, 0], [1, 1], [1, 1]], constant_values=n_previous + 1), [-1])
-    centre = (index[:, 0] * (H + 2) + index[:, 1] + 1) * (W + 2) + index[:, 2] + 1
+    centre = (index[:, 0] * (H + 2) + index[:, 1] * stride + 1) * (W + 2) + index[:, 2] * stride + 1
     offsets = tf.stack([dy * (W + 2) + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
     return tf.gather(padded, centre[:, None] + offsets)
 
 
 def to_dense(values, background, columns):
-    """(N, D, C) stored columns and the (D, C) background -> the grid folded to (B, H, W, D * C):
-    every cell gathers its row (the background's for the columns not stored)."""
-    d, c = values.shape[1], values.shape[2]
-    rows = tf.concat([tf.reshape(values, [-1, d * c]), tf.reshape(background, [1, d * c])], 0)
+    """(N, ...) stored columns and the background (...) -> the grid (B, H, W, prod(...)), a
+    column's depths folded into channels: every cell gathers its row (the background's for the
+    columns not stored)."""
+    width = math.prod(values.shape[1:])
+    rows = tf.concat([tf.reshape(values, [-1, width]), tf.reshape(background, [1, width])], 0)
     return tf.gather(rows, columns.cell_map)

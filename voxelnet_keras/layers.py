@@ -221,8 +221,9 @@ class ConvBNReLU(layers.Layer):
                                       initializer="he_normal", name="kernel")
 
     def call(self, x, training=False, background=None, columns=None):
-        """Dense: x (B, [D,] H, W, C). On stored columns (columns.py, 3D, stride and padding 1 in
-        y and x): x (N, D, C) stored columns and their `background` (D, C) -> both, convolved."""
+        """Dense: x (B, [D,] H, W, C). On stored columns (columns.py; padding 1 in y and x, the
+        stride the columns were made for): x (N, [D,] C) stored columns and their `background`
+        ([D,] C) -> both, convolved."""
         if columns is not None:
             return self.call_columns(x, background, columns, training)
         y = _conv_nd(x, tf.cast(self.kernel, x.dtype), self.strides, self.matmul_gradient, self.padding)
@@ -230,17 +231,19 @@ class ConvBNReLU(layers.Layer):
 
     def call_columns(self, x, background, columns, training):
         """Each output column gathers its 9 neighbour columns (stored, background or zero
-        padding), all depths: one matmul with the kernel laid out along depth (`depth_kernel`)
-        gives every output depth. The background goes through the same arithmetic."""
-        if self.strides[1:] != (1, 1) or self.padding[1:] != (1, 1):
-            raise ValueError("stored columns need stride 1 and padding 1 in y and x")
-        depth, channels = x.shape[1], x.shape[2]
-        rows = tf.concat([x, background[None], tf.zeros_like(background)[None]], 0)    # (N + 2, D, C)
-        kernel = self.depth_kernel(depth, x.dtype)
+        padding), all depths: one matmul with the kernel as a matrix (in 3D laid out along
+        depth, `depth_kernel`) gives every output depth. The background goes through the same
+        arithmetic."""
+        if self.padding[-2:] != (1, 1):
+            raise ValueError("stored columns need padding 1 in y and x")
+        rows = tf.concat([x, background[None], tf.zeros_like(background)[None]], 0)    # (N + 2, [D,] C)
+        kernel = (self.depth_kernel(x.shape[1], x.dtype) if len(self.strides) == 3
+                  else tf.reshape(tf.cast(self.kernel, x.dtype), [-1, self.filters]))   # rows (ky, kx, C)
+        out_shape = [-1, kernel.shape[1] // self.filters, self.filters] if len(self.strides) == 3 else [-1, self.filters]
 
         def convolve(neighbours):
-            window = tf.reshape(tf.gather(rows, neighbours), [-1, 9 * depth * channels])
-            return tf.reshape(tf.matmul(window, kernel), [-1, kernel.shape[1] // self.filters, self.filters])
+            window = tf.reshape(tf.gather(rows, neighbours), [-1, kernel.shape[0]])
+            return tf.reshape(tf.matmul(window, kernel), out_shape)
 
         n = tf.shape(x)[0]
         y, y_background = self.bn(convolve(columns.neighbours), training=training,

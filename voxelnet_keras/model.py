@@ -5,7 +5,7 @@ from .backend import tf
 import keras
 from keras import layers
 
-from .columns import layer_columns, to_dense
+from .columns import layer_columns, next_columns, to_dense
 from .config import grid_shape
 from .layers import VFE, BatchNorm, ConvBNReLU, PatchDeconvBNReLU, SparseConv3DBNReLU
 
@@ -41,7 +41,7 @@ class MiddleLayers(layers.Layer):
     (2,1,1), (1,1,1)); each + BN + ReLU; then (D, C) folded into channels (2.1.2).
 
     `mode` "sparse" computes them on the stored columns only (columns.py: exact, the same
-    weights), "dense" on the whole grid."""
+    weights; the RPN's first block continues on them), "dense" on the whole grid."""
 
     def __init__(self, channels, grid, bn_statistics="frame", mode="sparse", **kwargs):
         super().__init__(**kwargs)
@@ -53,12 +53,15 @@ class MiddleLayers(layers.Layer):
                      ConvBNReLU(channels[2], (2, 1, 1), (1, 1, 1), bn_statistics)]
 
     def call(self, voxel_features, coords, voxel_mask, training=False):
+        """The grid the RPN reads, (D, C) folded into channels: dense, (B, H, W, D * C); sparse,
+        the last layer's stored columns (N, D * C), their background (D * C,) and Columns."""
         if self.mode == "sparse":
             sets = self.columns(coords, voxel_mask)
             x, background = self.first(voxel_features, coords, voxel_mask, training=training, columns=sets[0])
             for conv, columns in zip(self.rest, sets[1:]):
                 x, background = conv(x, training=training, background=background, columns=columns)
-            return to_dense(x, background, sets[-1])
+            width = x.shape[1] * x.shape[2]
+            return tf.reshape(x, [-1, width]), tf.reshape(background, [width]), sets[-1]
         x = self.first(voxel_features, coords, voxel_mask, training=training)
         for conv in self.rest:
             x = conv(x, training=training)
@@ -94,23 +97,49 @@ class RPN(layers.Layer):
         self.score.build(head_input)
         self.regression.build(head_input)
 
-    def call(self, x, training=False):
-        outputs = []
-        for i, (block, up) in enumerate(zip(self.blocks, self.ups)):
+    def call(self, x, training=False, background=None, columns=None):
+        """x: the folded grid (B, H, W, C); or, from sparse middle layers, its stored columns
+        (N, C) with their `background` (C,) and `columns`: the first block and its up-sampling
+        convolution then run on stored columns too (columns.next_columns), exact."""
+        outputs, blocks = [], list(zip(self.blocks, self.ups))
+        if columns is not None:
+            (block, up), blocks = blocks[0], blocks[1:]
+            sets = self.columns(columns)
+            for conv, stored in zip(block, sets):
+                x, background = conv(x, training=training, background=background, columns=stored)
+            up_x, up_background = up(x, training=training, background=background, columns=sets[-1])
+            outputs.append((up_x, up_background, sets[-1]))
+            x = to_dense(x, background, sets[-2])
+        for block, up in blocks:
             for conv in block:
                 x = conv(x, training=training)
-            outputs.append(up(x, training=training, patches=True) if i else up(x, training=training))
+            outputs.append(up(x, training=training, patches=True) if isinstance(up, PatchDeconvBNReLU)
+                           else up(x, training=training))
         return self.heads(outputs, [1] + [up.stride for up in self.ups[1:]])
+
+    def columns(self, middle_columns):
+        """The stored columns of the first block's convolutions and of its up-sampling."""
+        sets = [middle_columns]
+        for conv in self.blocks[0] + self.ups[:1]:
+            sets.append(next_columns(sets[-1], conv.strides[0]))
+        return sets[1:]
 
     def heads(self, outputs, strides):
         """The 1x1 score and regression convolutions of the concatenated up-sampled maps, as one
         matmul per map (the patch deconvolutions' before their depth_to_space, which then lays
-        out 8A channels instead of 256), summed in float32: (B, H, W, A) and (B, H, W, 7A)."""
+        out 8A channels instead of 256; stored columns, with their background, before they are
+        laid out), summed in float32: (B, H, W, A) and (B, H, W, 7A)."""
         kernel = tf.concat([self.score.kernel, self.regression.kernel], -1)[0, 0]         # (3 * up, 8A)
         bias = tf.cast(tf.concat([self.score.bias, self.regression.bias], 0), tf.float32)
         channels = [up.filters for up in self.ups]
         y = bias
         for o, k, stride, c in zip(outputs, tf.split(kernel, channels, axis=0), strides, channels):
+            if isinstance(o, tuple):                       # stored columns (N, C), background (C,), Columns
+                rows, background, stored = o
+                k = tf.cast(k, rows.dtype)
+                y = y + to_dense(tf.cast(tf.matmul(rows, k), tf.float32),
+                                 tf.cast(tf.matmul(background[None], k)[0], tf.float32), stored)
+                continue
             part = tf.cast(tf.matmul(tf.reshape(o, [-1, c]), tf.cast(k, o.dtype)), tf.float32)
             shape = tf.shape(o)
             part = tf.reshape(part, tf.concat([shape[:3], [stride * stride * kernel.shape[1]]], 0))
@@ -138,6 +167,9 @@ class VoxelNet(keras.Model):
         voxel_features = self.feature_net(tf.cast(features, tf.float32), point_mask, training=training)
         voxel_features = tf.cast(voxel_features, self.compute_dtype)
         grid = self.middle(voxel_features, coords, voxel_mask, training=training)
+        if self.middle.mode == "sparse":
+            rows, background, columns = grid
+            return self.rpn(rows, training=training, background=background, columns=columns)
         return self.rpn(grid, training=training)
 
 
