@@ -11,7 +11,7 @@ from voxelnet_keras.augment import augment, perturb_boxes
 from voxelnet_keras.config import grid_shape, load_config
 from voxelnet_keras.data import FrameSource, finite_points, ground_truth
 from voxelnet_keras.postprocess import rotated_nms
-from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets, decode, encode
+from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets, decode, encode, yaw_turn
 from voxelnet_keras.voxelize import voxelize
 
 PAPER = load_config("paper")
@@ -102,12 +102,15 @@ def test_target_assignment_on_hand_made_boxes():
     assert labels[1000] == POSITIVE and np.allclose(residuals[1000], 0)
     assert labels[20000] == POSITIVE
     assert labels[40000] == IGNORE                         # Misc: neither positive nor negative
-    # The pedestrian's best anchors (every anchor that holds it whole ties at 0.48 / 5.25) are positive.
+    # The pedestrian's best anchors (every anchor that holds it whole ties at 0.48 / 5.25) of its
+    # own yaw are positive, those at 90 degrees to it ignored; the rest of its neighbours negative.
     ped_iou = kitti.bev_iou(anchors[:, [0, 1, 3, 4, 6]], ped[None, [0, 1, 3, 4, 6]])[:, 0]
     assert ped_iou.max() == pytest.approx(0.48 / 5.25, rel=1e-3)
     tied = ped_iou > ped_iou.max() - 1e-6
-    assert tied.sum() > 1 and np.all(labels[tied] == POSITIVE)
-    assert np.all(labels[(ped_iou > 0) & ~tied] == NEGATIVE)     # the rest of its neighbours stay negative
+    same_yaw = np.isclose(anchors[:, 6], ped[6])
+    assert (tied & same_yaw).sum() > 1 and (tied & ~same_yaw).sum() > 1
+    assert np.all(labels[tied & same_yaw] == POSITIVE) and np.all(labels[tied & ~same_yaw] == IGNORE)
+    assert np.all(labels[(ped_iou > 0) & ~tied] == NEGATIVE)
     far = np.linalg.norm(anchors[:, :2] - boxes[:, None, :2], axis=-1).min(0) > 6
     assert np.all(labels[far] == NEGATIVE)
     # Four cells (1.6 m) along: IoU 1.9*1.5 / (2*5.25 - 2.85) = 0.37, between 0.35 and 0.5: ignored.
@@ -169,10 +172,11 @@ def test_grid_local_targets_equal_the_all_pairs_reference(sample):
         positive = pos.max(1) > 0.5
         for g in np.nonzero(iou.max(0) > 0)[0]:
             best = iou[:, g] >= iou[:, g].max() - 1e-6
-            if ignored[g]:
-                reference[best & (reference == NEGATIVE)] = IGNORE
-            else:
-                positive |= best
+            turn = yaw_turn(boxes[g, 6], flat[:, 6])
+            nearest = turn <= turn[best].min() + 1e-6
+            reference[best & (ignored[g] | ~nearest) & (reference == NEGATIVE)] = IGNORE
+            if not ignored[g]:
+                positive |= best & nearest
         reference[positive] = POSITIVE
         assert np.array_equal(labels, reference), frame
 
@@ -184,21 +188,28 @@ def _labels_and_iou(box, ignored=False):
     return labels, iou
 
 
-@pytest.mark.parametrize("name, size, yaw, ties, on_cell", [("Pedestrian", (0.8, 0.6, 1.7), 0.3, 10, False),
+@pytest.mark.parametrize("name, size, yaw, ties, on_cell", [("Pedestrian", (0.8, 0.6, 1.7), 0.3, 5, False),
                                                             ("Cyclist", (1.76, 0.6, 1.7), 0.1, 2, False),
                                                             ("Car", (3.9, 1.6, 1.5), np.pi / 4, 2, True)])
-def test_tied_best_anchors_are_all_positive(name, size, yaw, ties, on_cell):
-    """Every anchor at a box's best BEV IoU is positive: a pedestrian lies whole in many 3.5 x 1.5
-    anchors, a cyclist in a few, a car at 45 degrees on an anchor cell ties its 0 and 90 degree anchors."""
+def test_tied_best_anchors_of_the_nearest_yaw_are_positive_the_others_ignored(name, size, yaw, ties, on_cell):
+    """Every anchor at a box's best BEV IoU is positive if its yaw is the nearest to the box's
+    (modulo pi), else ignored, never negative: a pedestrian lies whole in many 3.5 x 1.5 anchors
+    of both yaws, a cyclist in a few, a car at 45 degrees on an anchor cell ties its 0 and 90
+    degree anchors (equally near: both positive)."""
     rng = np.random.default_rng(3)
-    cells = make_anchors(PAPER).reshape(-1, 7)[:, :2]
+    grid = make_anchors(PAPER).reshape(-1, 7)
     for _ in range(5):
-        centre = cells[rng.integers(len(cells))] if on_cell else [rng.uniform(10, 60), rng.uniform(-30, 30)]
+        centre = grid[rng.integers(len(grid)), :2] if on_cell else [rng.uniform(10, 60), rng.uniform(-30, 30)]
         box = np.array([*centre, -0.8, *size, yaw])
         labels, iou = _labels_and_iou(box)
         tied = iou >= iou.max() - 1e-6
-        assert tied.sum() >= ties, name
-        assert np.all(labels[tied] == POSITIVE), name
+        turn = yaw_turn(yaw, grid[:, 6])
+        nearest = turn <= turn[tied].min() + 1e-6
+        assert (tied & nearest).sum() >= ties, name
+        assert np.all(labels[tied & nearest] == POSITIVE), name
+        assert np.all(labels[tied & ~nearest] == IGNORE), name
+        if yaw == np.pi / 4:
+            assert np.all(nearest[tied]), name
 
 
 def test_tied_best_anchors_of_an_ignored_class_are_ignored_not_negative():
