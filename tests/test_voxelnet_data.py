@@ -11,7 +11,7 @@ from voxelnet_keras.augment import augment, perturb_boxes
 from voxelnet_keras.config import grid_shape, load_config
 from voxelnet_keras.data import FrameSource, finite_points, ground_truth
 from voxelnet_keras.postprocess import rotated_nms
-from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets, decode, encode, yaw_turn
+from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets, decode, encode, yaw_residual
 from voxelnet_keras.voxelize import voxelize
 
 PAPER = load_config("paper")
@@ -172,7 +172,7 @@ def test_grid_local_targets_equal_the_all_pairs_reference(sample):
         positive = pos.max(1) > 0.5
         for g in np.nonzero(iou.max(0) > 0)[0]:
             best = iou[:, g] >= iou[:, g].max() - 1e-6
-            turn = yaw_turn(boxes[g, 6], flat[:, 6])
+            turn = np.abs(yaw_residual(boxes[g, 6], flat[:, 6]))
             nearest = turn <= turn[best].min() + 1e-6
             reference[best & (ignored[g] | ~nearest) & (reference == NEGATIVE)] = IGNORE
             if not ignored[g]:
@@ -203,7 +203,7 @@ def test_tied_best_anchors_of_the_nearest_yaw_are_positive_the_others_ignored(na
         box = np.array([*centre, -0.8, *size, yaw])
         labels, iou = _labels_and_iou(box)
         tied = iou >= iou.max() - 1e-6
-        turn = yaw_turn(yaw, grid[:, 6])
+        turn = np.abs(yaw_residual(yaw, grid[:, 6]))
         nearest = turn <= turn[tied].min() + 1e-6
         assert (tied & nearest).sum() >= ties, name
         assert np.all(labels[tied & nearest] == POSITIVE), name

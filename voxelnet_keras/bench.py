@@ -46,17 +46,18 @@ def gflop_per_stage(config, n_points, n_voxels, n_columns, middle="sparse"):
     sparse_rest = (2 * n_columns[1] * 9 * d1 * m[0] * d2 * m[1] + 2 * n_columns[2] * 9 * d2 * m[1] * d3 * m[2]) / 1e9
     g_middle = g_first + (sparse_rest if middle == "sparse" else dense_rest)
     sparse = middle == "sparse"
+    rpn_columns = n_columns[3:]                      # after the three middle layers': block 1, then its up-sampling
     g_rpn, h, w, cin = 0.0, H, W, d3 * m[2]
     ups = []
     for b, (c, n) in enumerate(config["rpn"]["blocks"]):
         h, w = h // 2, w // 2
-        positions = n_columns[3:3 + n] if sparse and b == 0 else [h * w] * n
+        positions = rpn_columns[:n] if sparse and b == 0 else [h * w] * n
         g_rpn += conv_gflop(positions[0], 9, cin, c) + sum(conv_gflop(p, 9, c, c) for p in positions[1:])
         ups.append((h, w, c))
         cin = c
     up = config["rpn"]["up_channels"]
     H2, W2 = H // 2, W // 2
-    g_rpn += conv_gflop(n_columns[3 + config["rpn"]["blocks"][0][1]] if sparse else H2 * W2, 9, ups[0][2], up)
+    g_rpn += conv_gflop(rpn_columns[-1] if sparse else H2 * W2, 9, ups[0][2], up)
     g_rpn += sum(2 * hh * ww * c * up * (H2 // hh) ** 2 / 1e9 for hh, ww, c in ups[1:])
     anchors = len(config["anchor"]["yaws_deg"])
     g_rpn += 2 * H2 * W2 * 3 * up * 8 * anchors / 1e9
@@ -108,11 +109,8 @@ def time_inference(config, weights, data, ids, precision, repeats):
         return model.middle(voxel_features, coords, num_points > 0, training=False)
 
     @tf.function(reduce_retracing=True)
-    def rpn(grid):                                     # the middle layers' output as the network passes it
-        if model.middle.mode == "sparse":
-            rows, background, columns = grid
-            return model.rpn(rows, training=False, background=background, columns=columns)
-        return model.rpn(grid, training=False)
+    def rpn(grid):
+        return model.region_proposals(grid, training=False)
 
     network = tf.function(lambda inputs: model(inputs, training=False), reduce_retracing=True)   # as Detector
 
@@ -145,7 +143,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
             t["vfe"] = time.perf_counter() - s
             s = time.perf_counter()
             grid = middle(vf, inputs["coords"], inputs["num_points"])
-            (grid[0] if model.middle.mode == "sparse" else grid).numpy()
+            tf.nest.flatten(grid)[0].numpy()
             t["middle"] = time.perf_counter() - s
             s = time.perf_counter()
             rpn(grid)[0].numpy()

@@ -166,7 +166,10 @@ class VoxelNet(keras.Model):
         voxel_mask = num_points > 0
         voxel_features = self.feature_net(tf.cast(features, tf.float32), point_mask, training=training)
         voxel_features = tf.cast(voxel_features, self.compute_dtype)
-        grid = self.middle(voxel_features, coords, voxel_mask, training=training)
+        return self.region_proposals(self.middle(voxel_features, coords, voxel_mask, training=training), training)
+
+    def region_proposals(self, grid, training=False):
+        """The RPN on the middle layers' output as they hand it over (dense, or stored columns)."""
         if self.middle.mode == "sparse":
             rows, background, columns = grid
             return self.rpn(rows, training=training, background=background, columns=columns)

@@ -11,6 +11,11 @@ def anchor_diagonal(anchors):
     return np.sqrt(anchors[..., 3] ** 2 + anchors[..., 4] ** 2)
 
 
+def yaw_residual(box_yaw, anchor_yaw):
+    """eq. 1.7 modulo pi, in [-pi/2, pi/2): a box and its half-turn are the same box."""
+    return limit_angle(2 * (box_yaw - anchor_yaw)) / 2
+
+
 def encode(boxes, anchors):
     """Residuals of boxes against their anchors, eq. 1.1-1.7. The yaw residual is taken modulo
     pi (a box and its 180-degree turn are the same box; see README deviations)."""
@@ -21,7 +26,7 @@ def encode(boxes, anchors):
                      np.log(boxes[..., 3] / anchors[..., 3]),                     # (1.4)
                      np.log(boxes[..., 4] / anchors[..., 4]),                     # (1.5)
                      np.log(boxes[..., 5] / anchors[..., 5]),                     # (1.6)
-                     limit_angle(2 * (boxes[..., 6] - anchors[..., 6])) / 2], -1)  # (1.7)
+                     yaw_residual(boxes[..., 6], anchors[..., 6])], -1)            # (1.7)
 
 
 def decode(residuals, anchors):
@@ -72,18 +77,13 @@ def best_anchor_pairs(b, iou, n_boxes, tolerance):
     return (iou > 0) & (iou >= best[b] - tolerance)
 
 
-def yaw_turn(box_yaw, anchor_yaw):
-    """The angle between two yaws modulo pi (a box and its half-turn are the same box), in [0, pi/2]."""
-    return np.abs(limit_angle(2 * (box_yaw - anchor_yaw))) / 2
-
-
 def aligned_pairs(a, b, tied, boxes, anchors, tolerance=1e-6):
     """Among each box's tied pairs, those whose anchor yaw is the nearest to the box's. A
     pedestrian at 90 degrees to an anchor it lies in would ask that anchor for a yaw residual
     of +pi/2 or -pi/2 (the same box, the sign picked by float noise and flipped by a degree of
     augmentation): the regression, pulled both ways, settles at 0, a box 90 degrees off (on
     synthetic val such anchors' boxes reached median BEV IoU 0.26 against 0.44)."""
-    turn = yaw_turn(boxes[b, 6], anchors[a, 6])
+    turn = np.abs(yaw_residual(boxes[b, 6], anchors[a, 6]))
     nearest = np.full(len(boxes), np.inf)
     np.minimum.at(nearest, b[tied], turn[tied])
     return tied & (turn <= nearest[b] + tolerance)
