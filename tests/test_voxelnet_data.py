@@ -10,7 +10,7 @@ from voxelnet_keras.anchors import make_anchors
 from voxelnet_keras.augment import augment, perturb_boxes
 from voxelnet_keras.config import grid_shape, load_config
 from voxelnet_keras.data import FrameSource, finite_points, ground_truth
-from voxelnet_keras.postprocess import rotated_nms
+from voxelnet_keras.postprocess import merge_clusters, rotated_nms
 from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets, decode, encode, yaw_residual
 from voxelnet_keras.voxelize import voxelize
 
@@ -145,6 +145,23 @@ def test_nms_on_known_overlaps():
     assert rotated_nms(boxes, scores, 0.1).tolist() == [1, 2]      # the crossed box overlaps 1/3
 
 
+def test_box_voting_is_the_score_weighted_mean_of_a_cluster():
+    """Hand computation: a box scored 0.75 and one scored 0.25 that overlaps it by 0.62, whose yaw
+    is the first's half-turned and 0.1 rad on (the same box turned by 0.1); a far box alone."""
+    boxes = np.array([[0, 0, -1, 4, 2, 1.5, np.pi / 2 - 0.05], [0.4, 0.2, -1, 4.4, 2.2, 1.7, -np.pi / 2 + 0.05],
+                      [20, 0, -1, 4, 2, 1.5, 0.3]])
+    scores = np.array([0.75, 0.25, 0.6])
+    clusters = []
+    assert rotated_nms(boxes, scores, 0.1, merge_iou=0.5, clusters=clusters).tolist() == [0, 2]
+    assert [c.tolist() for c in clusters] == [[0, 1], [2]]
+    merged = merge_clusters(boxes, scores, clusters)
+    np.testing.assert_allclose(merged[0], [0.1, 0.05, -1, 4.1, 2.05, 1.55, np.pi / 2 - 0.025], atol=1e-12)
+    np.testing.assert_allclose(merged[1], boxes[2], atol=1e-12)
+    clusters = []                                          # below merge_iou it stays alone
+    rotated_nms(boxes, scores, 0.1, merge_iou=0.7, clusters=clusters)
+    assert [c.tolist() for c in clusters] == [[0], [2]]
+
+
 def test_non_finite_points_are_dropped_with_a_warning():
     points = np.array([[1, 2, 0, 0.5], [np.nan, 0, 0, 0], [1, np.inf, 0, 0]], np.float32)
     with pytest.warns(UserWarning, match="dropped 2 points"):
@@ -235,17 +252,21 @@ def test_a_misspelt_config_key_is_an_error_naming_the_nearest(tmp_path):
 
 
 def test_nms_with_the_circle_test_equals_plain_greedy_nms():
-    """The circumscribed-circle shortcut changes nothing: the same boxes as greedy NMS over every
-    pair, on 400 random boxes crowded enough to overlap."""
+    """The circumscribed-circle shortcut changes nothing: the same boxes (and box-voting clusters)
+    as greedy NMS over every pair, on 400 random boxes crowded enough to overlap."""
     rng = np.random.default_rng(5)
     boxes = np.column_stack([rng.uniform(0, 30, 400), rng.uniform(-15, 15, 400), np.full(400, -1.0),
                              rng.uniform(0.5, 5, 400), rng.uniform(0.5, 2, 400), np.full(400, 1.5),
                              rng.uniform(-np.pi, np.pi, 400)])
     scores = rng.uniform(size=400)
     iou = kitti.bev_iou(boxes[:, [0, 1, 3, 4, 6]], boxes[:, [0, 1, 3, 4, 6]])
-    order, alive, reference = np.argsort(-scores, kind="stable"), np.ones(400, bool), []
+    order, alive, reference, members = np.argsort(-scores, kind="stable"), np.ones(400, bool), [], []
     for k in order:
         if alive[k]:
             reference.append(k)
+            members.append([k] + [j for j in order if alive[j] and j != k and iou[k, j] >= 0.5])
             alive &= iou[k] <= 0.1
+    clusters = []
+    assert rotated_nms(boxes, scores, 0.1, merge_iou=0.5, clusters=clusters).tolist() == reference
+    assert [c.tolist() for c in clusters] == members
     assert rotated_nms(boxes, scores, 0.1).tolist() == reference

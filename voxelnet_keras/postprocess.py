@@ -5,13 +5,16 @@ import kitti
 from kitti.geometry import lidar_bev_rects
 from kitti.iou import bev_iou_pairs
 
-from .targets import decode
+from kitti.geometry import limit_angle
+
+from .targets import decode, yaw_residual
 
 
-def rotated_nms(boxes, scores, iou_threshold, max_keep=None):
+def rotated_nms(boxes, scores, iou_threshold, max_keep=None, merge_iou=None, clusters=None):
     """Greedy NMS on BEV IoU of LiDAR boxes; indices kept, best first (at most max_keep). The exact
     rotated IoU is computed only for boxes whose circumscribed circles meet (the others cannot
-    overlap), which keeps hundreds of candidates cheap."""
+    overlap), which keeps hundreds of candidates cheap. `clusters`, a list, receives per kept box
+    the indices of itself and of the boxes it suppresses at BEV IoU at least `merge_iou`."""
     order = np.argsort(-scores, kind="stable")
     rects = lidar_bev_rects(boxes[order])
     centres = boxes[order, :2]
@@ -22,13 +25,28 @@ def rotated_nms(boxes, scores, iou_threshold, max_keep=None):
         if not alive[i]:
             continue
         keep.append(order[i])
-        if max_keep is not None and len(keep) == max_keep:
-            break
         rest = np.nonzero(alive[i + 1:])[0] + i + 1
         rest = rest[np.hypot(*(centres[rest] - centres[i]).T) < radii[rest] + radii[i]]
         iou = bev_iou_pairs(np.repeat(rects[i:i + 1], len(rest), 0), rects[rest])
         alive[rest[iou > iou_threshold]] = False
+        if clusters is not None:
+            clusters.append(order[np.r_[i, rest[iou >= merge_iou]]])
+        if max_keep is not None and len(keep) == max_keep:
+            break
     return np.array(keep, dtype=np.int64)
+
+
+def merge_clusters(boxes, scores, clusters):
+    """Box voting: each cluster's score-weighted mean box. Centre and size are averaged; the yaw
+    is the kept box's (the cluster's first) turned by the weighted mean of the others' yaw
+    differences to it, each taken modulo pi as the residuals are (a box and its half-turn are
+    the same box). One anchor's box is one estimate; its neighbours' are others."""
+    merged = np.zeros((len(clusters), 7))
+    for m, members in enumerate(clusters):
+        b, w = boxes[members], scores[members] / scores[members].sum()
+        turn = yaw_residual(b[:, 6], b[0, 6])
+        merged[m] = np.r_[w @ b[:, :6], limit_angle(b[0, 6] + w @ turn)]
+    return merged
 
 
 def sigmoid(x):
@@ -46,10 +64,14 @@ def detect(score_logits, regression, anchors, config, score_threshold=None, coun
     candidates = np.nonzero(scores >= threshold)[0]
     candidates = candidates[np.argsort(-scores[candidates], kind="stable")[:inf["pre_nms_top_k"]]]
     boxes = decode(np.asarray(regression, np.float64).reshape(-1, 7)[candidates], flat_anchors[candidates])
-    keep = rotated_nms(boxes, scores[candidates], inf["nms_iou"])
+    merge_iou = inf.get("merge_iou")                  # run configs of older code lack it: no merging
+    clusters = None if merge_iou is None else []
+    keep = rotated_nms(boxes, scores[candidates], inf["nms_iou"], merge_iou=merge_iou, clusters=clusters)
     if counts is not None:
         counts.update(candidates=len(candidates), after_nms=len(keep))
     keep = keep[:inf["max_detections"]]
+    if clusters is not None:
+        return merge_clusters(boxes, scores[candidates], clusters[:len(keep)]), scores[candidates][keep]
     return boxes[keep], scores[candidates][keep]
 
 
