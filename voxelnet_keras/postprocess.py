@@ -2,10 +2,8 @@
 import numpy as np
 
 import kitti
-from kitti.geometry import lidar_bev_rects
+from kitti.geometry import lidar_bev_rects, limit_angle
 from kitti.iou import bev_iou_pairs
-
-from kitti.geometry import limit_angle
 
 from .targets import decode, yaw_residual
 
@@ -28,9 +26,10 @@ def rotated_nms(boxes, scores, iou_threshold, max_keep=None, merge_iou=None, clu
         rest = np.nonzero(alive[i + 1:])[0] + i + 1
         rest = rest[np.hypot(*(centres[rest] - centres[i]).T) < radii[rest] + radii[i]]
         iou = bev_iou_pairs(np.repeat(rects[i:i + 1], len(rest), 0), rects[rest])
-        alive[rest[iou > iou_threshold]] = False
+        suppressed = iou > iou_threshold
+        alive[rest[suppressed]] = False
         if clusters is not None:
-            clusters.append(order[np.r_[i, rest[iou >= merge_iou]]])
+            clusters.append(order[np.r_[i, rest[suppressed & (iou >= merge_iou)]]])
         if max_keep is not None and len(keep) == max_keep:
             break
     return np.array(keep, dtype=np.int64)
