@@ -80,7 +80,7 @@ display(Image(os.path.join(WORK, "voxelnet", "loss.png")))''',
         "# 3. Train the classifier\n`Resize(460)`, `aug_transforms(size=224)`, `lr_find`, `fit_one_cycle(60, 3e-3)` frozen, then `unfreeze` and `fit_one_cycle(100, slice(1e-6, 1e-5))`. Resumes after a disconnect.",
         SETUP, PARAMS,
         '''args = (["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", 1, "--stage2-epochs", 1, "--bs", 8,
-         "--presize", 48, "--size", 32, "--lr-find-iters", 5] if SMOKE else [])
+         "--presize", 48, "--size", 32, "--lr-find-iters", 5, "--workers", 0] if SMOKE else [])
 sh("-m", "resnet_fastai.train", "--crops", os.path.join(WORK, "crops"), "--out", os.path.join(WORK, "classifier"), *args)''',
         '''import json
 print(json.dumps(json.load(open(os.path.join(WORK, "classifier", "metrics.json")))["stage2"], indent=1)[:800])''',

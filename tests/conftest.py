@@ -81,6 +81,6 @@ def sample_classifier(sample_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("sample_classifier")
     proc = run_module("resnet_fastai.train", "--crops", str(crops), "--out", str(out), "--arch", "resnet18",
                       "--no-pretrained", "--stage1-epochs", "3", "--stage2-epochs", "1", "--bs", "4",
-                      "--presize", "48", "--size", "32", "--lr-find-iters", "10")
+                      "--presize", "48", "--size", "32", "--lr-find-iters", "10", "--workers", "0")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out

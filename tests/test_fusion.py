@@ -190,7 +190,7 @@ def test_paper_tables_refuse_an_unfinished_run(small_run, sample_classifier, sam
 # moderate car of 000003, which a classifier "trained on those frames" should have seen.
 FITTED_CLASSIFIER = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "40", "--stage1-lr", "3e-3",
                      "--stage2-epochs", "5", "--bs", "4", "--presize", "64", "--size", "48", "--lr-find-iters", "10",
-                     "--seed", "10"]
+                     "--seed", "10", "--workers", "0"]
 
 
 @pytest.fixture(scope="module")
