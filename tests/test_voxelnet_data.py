@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 import kitti
+from kitti.geometry import lidar_bev_rects
+from kitti.iou import bev_iou
 from voxelnet_keras.anchors import make_anchors
 from voxelnet_keras.augment import augment, perturb_boxes
 from voxelnet_keras.config import grid_shape, load_config
@@ -122,7 +124,7 @@ def test_target_assignment_on_hand_made_boxes():
 
 
 def test_augmentation_keeps_points_in_boxes_and_reverts_collisions(sample):
-    source = FrameSource(sample.root, PAPER)
+    source = FrameSource(sample_root, PAPER)
     points, calib, _ = source.cloud("000001")
     boxes, _ = ground_truth(sample.labels("000001"), calib, PAPER)
     before = kitti.points_in_lidar_boxes(points, boxes).sum(0)
@@ -237,6 +239,42 @@ def test_tied_best_anchors_of_an_ignored_class_are_ignored_not_negative():
     assert iou.max() < 0.35 and tied.sum() > 1
     assert np.all(labels[tied] == IGNORE)
     assert not np.any(labels == POSITIVE)
+
+
+def test_a_box_without_lidar_points_is_ignored_never_positive(sample, sample_root, synth_root):
+    """The car of sample frame 000003 holds 674 points; the same box 12 m to its side holds none
+    (counted here point by point). Its anchors are then ignored (neither positive over empty
+    space nor negative), the real car keeps its positives; `example` applies the same rule."""
+    from voxelnet_keras.data import unseen
+    source = FrameSource(sample_root, PAPER)
+    points, calib, _ = source.cloud("000003")
+    boxes, ignored = ground_truth(sample.labels("000003"), calib, PAPER)
+    phantom = boxes[0].copy()
+    phantom[1] += 12.0
+    boxes = np.vstack([boxes, phantom])
+
+    def inside(box):                                    # point by point, in the box's own frame
+        c, s = np.cos(box[6]), np.sin(box[6])
+        return sum(abs((p[0] - box[0]) * c + (p[1] - box[1]) * s) <= box[3] / 2
+                   and abs(-(p[0] - box[0]) * s + (p[1] - box[1]) * c) <= box[4] / 2
+                   and abs(p[2] - box[2]) <= box[5] / 2 for p in points)
+    assert [inside(b) for b in boxes] == [674, 0]
+    assert unseen(points, boxes, PAPER).tolist() == [False, True]
+    labels, _ = assign_targets(source.anchors, boxes, ignored | unseen(points, boxes, PAPER), PAPER)
+    iou = np.array([bev_iou(lidar_bev_rects(source.anchors.reshape(-1, 7)), lidar_bev_rects(b[None]))[:, 0] for b in boxes])
+    assert np.all(labels[iou[1] > 0.35] == IGNORE) and np.all(labels[iou[1] >= iou[1].max() - 1e-6] == IGNORE)
+    assert np.any(labels[iou[0] > 0.5] == POSITIVE)
+    # the training examples: a synthetic frame's objects without points have no positive anchor
+    synth_source = FrameSource(synth_root, PAPER)
+    hidden = 0
+    for frame in synth_source.data.ids("all"):
+        pts, calib, _ = synth_source.cloud(frame)
+        boxes, ignored = ground_truth(synth_source.data.labels(frame), calib, PAPER)
+        empty = unseen(pts, boxes, PAPER)
+        expected, _ = assign_targets(synth_source.anchors, boxes, ignored | empty, PAPER)
+        np.testing.assert_array_equal(synth_source.example(frame)["labels"], expected)
+        hidden += empty.sum()
+    assert hidden > 0, "no synthetic object without points: the rule went untested"
 
 
 def test_a_misspelt_config_key_is_an_error_naming_the_nearest(tmp_path):

@@ -4,6 +4,7 @@ import warnings
 import numpy as np
 
 import kitti
+from kitti.geometry import points_in_lidar_boxes
 
 from .anchors import make_anchors
 from .augment import augment
@@ -24,6 +25,15 @@ def ground_truth(objects, calib, config):
     kept = [o for o in objects if o.type in classes["positive"] or o.type in classes["ignored"]]
     boxes = kitti.camera_to_lidar_boxes(np.array([o.box3d for o in kept]).reshape(-1, 7), calib)
     return boxes.astype(np.float32), np.array([o.type in classes["ignored"] for o in kept], bool)
+
+
+def unseen(points, boxes, config):
+    """Boxes holding fewer than `targets.min_points_in_box` of the frame's (FOV-cropped) points.
+    A LiDAR detector cannot see them: their anchors are ignored, as an ignored class's are, not
+    asked to be positive over empty space (a third of the synthetic frames' objects, all of
+    occlusion 3, have no point; README)."""
+    least = config["targets"].get("min_points_in_box", 0)     # run configs of older code lack it
+    return points_in_lidar_boxes(points, boxes).sum(0) < least
 
 
 class FrameSource:
@@ -47,6 +57,7 @@ class FrameSource:
         points, calib, _ = self.cloud(frame_id)
         objects = self.data.labels(frame_id) if self.data.has_labels(frame_id) else []
         boxes, ignored = ground_truth(objects, calib, self.config)
+        ignored = ignored | unseen(points, boxes, self.config)
         if self.augment:
             points, boxes = augment(points, boxes, rng, self.config)
         voxels = voxelize(points, self.config, rng)
