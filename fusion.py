@@ -265,8 +265,8 @@ def main(argv=None):
             raise UserError(f"{err}; get KITTI's object data into it, or run `python fusion.py --demo --frame 000123`")
         ids = data.ids(args.split) if args.split else [args.frame]
         ids = take_shard(ids, args.shard) if args.shard else ids
-        if ids:
-            data.path("velodyne", ids[0], ".bin")     # a missing frame is reported before the models load
+        if ids:             # a missing or malformed frame is reported before the models load
+            data.check_frame(ids[0], labels=data.has_labels(ids[0]))
         fusion = Fusion(args.voxelnet_weights, args.classifier_weights, args.voxelnet_config, args.precision, args.device)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

@@ -18,14 +18,14 @@ class Detector:
     """A VoxelNet with its config and anchors: LiDAR cloud -> KITTI objects, timed by stage."""
 
     def __init__(self, config, weights, precision="fp32"):
+        weights = Path(weights)
+        if not weights.is_file():                        # before TensorFlow loads: say it at once
+            raise FileNotFoundError(f"VoxelNet weights {weights} not found "
+                                    "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
         from .backend import tf
         from .anchors import make_anchors
         from .model import build_model
         from .precision import set_precision
-        weights = Path(weights)
-        if not weights.is_file():                        # before the model is built: say it at once
-            raise FileNotFoundError(f"VoxelNet weights {weights} not found "
-                                    "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
         set_precision(precision)
         self.tf = tf
         self.config = config

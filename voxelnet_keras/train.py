@@ -127,11 +127,21 @@ def main(argv=None):
             fail("--cpu-replicas must be set before TensorFlow starts: run it as its own command")
         os.environ["VOXELNET_CPU_DEVICES"] = str(args.cpu_replicas)
     import numpy as np
-    from .backend import tf
-    import keras
 
     from .config import load_config
     from .data import FrameSource, epoch_order, tf_dataset
+
+    try:            # everything is checked before anything is written to --out, and before TensorFlow loads
+        config = load_config(args.config)
+        source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
+        ids = check_frames(source.data, args.split)
+        val_source = FrameSource(args.data_root, config) if args.val_split else None
+        val_ids = check_frames(val_source.data, args.val_split) if val_source else []
+    except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
+        fail(err)
+    from .backend import tf
+    import keras
+
     from .distribute import is_chief, make_strategy, worker
     from .loss import voxelnet_loss
     from kitti.eval import evaluate_frames
@@ -141,14 +151,6 @@ def main(argv=None):
     from .runio import read_csv, save_weights_atomic, write_csv_atomic
     from .plots import plot_history
 
-    try:                                         # everything is checked before anything is written to --out
-        config = load_config(args.config)
-        source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
-        ids = check_frames(source.data, args.split)
-        val_source = FrameSource(args.data_root, config) if args.val_split else None
-        val_ids = check_frames(val_source.data, args.val_split) if val_source else []
-    except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
-        fail(err)
     precision = set_precision(args.precision)
     try:
         strategy = make_strategy(args.strategy)
