@@ -241,27 +241,6 @@ def test_tied_best_anchors_of_an_ignored_class_are_ignored_not_negative():
     assert not np.any(labels == POSITIVE)
 
 
-def test_positive_inside_makes_every_aligned_anchor_centred_in_a_box_positive():
-    """`positive_inside`: a 10 x 2.6 m truck at yaw 0.05 has BEV IoU at most 0.2 with any 3.5 x 1.5
-    anchor, so only its tied best anchors (those wholly inside it) are positive; with the rule, every 0-degree anchor
-    whose centre lies inside it (counted here in the truck's own frame) is positive too, with
-    residuals towards the truck; no 90-degree anchor is, and off it nothing changes."""
-    grid = make_anchors(PAPER)
-    flat = grid.reshape(-1, 7)
-    truck = np.array([30.1, 2.3, -0.2, 10.0, 2.6, 3.2, 0.05])
-    inside_rule = dict(PAPER, targets=dict(PAPER["targets"], positive_inside=True))
-    plain, _ = assign_targets(grid, truck[None], np.array([False]), PAPER)
-    labels, residuals = assign_targets(grid, truck[None], np.array([False]), inside_rule)
-    d = flat[:, :2] - truck[:2]
-    c, s = np.cos(truck[6]), np.sin(truck[6])
-    centred = (np.abs(d[:, 0] * c + d[:, 1] * s) <= 5.0) & (np.abs(-d[:, 0] * s + d[:, 1] * c) <= 1.3)
-    assert 0 < (plain == POSITIVE).sum() < 0.5 * (centred & (flat[:, 6] == 0)).sum()
-    assert set(np.flatnonzero(labels == POSITIVE)) == set(np.flatnonzero(centred & (flat[:, 6] == 0))) | set(np.flatnonzero(plain == POSITIVE))
-    np.testing.assert_allclose(decode(residuals[labels == POSITIVE], flat[labels == POSITIVE]),
-                               np.repeat(truck[None], (labels == POSITIVE).sum(), 0), atol=1e-5)
-    np.testing.assert_array_equal(labels[~centred], plain[~centred])
-
-
 def test_a_box_without_lidar_points_is_ignored_never_positive(sample, sample_root, synth_root):
     """The car of sample frame 000003 holds 674 points; the same box 12 m to its side holds none
     (counted here point by point). Its anchors are then ignored (neither positive over empty

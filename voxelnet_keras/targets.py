@@ -89,14 +89,6 @@ def aligned_pairs(a, b, tied, boxes, anchors, tolerance=1e-6):
     return tied & (turn <= nearest[b] + tolerance)
 
 
-def centre_inside_pairs(a, b, boxes, anchors):
-    """The pairs whose anchor's centre lies inside the box (bird's eye view, edges included)."""
-    d = anchors[a, :2] - boxes[b, :2]
-    c, s = np.cos(boxes[b, 6]), np.sin(boxes[b, 6])
-    return ((np.abs(d[:, 0] * c + d[:, 1] * s) <= boxes[b, 3] / 2)
-            & (np.abs(-d[:, 0] * s + d[:, 1] * c) <= boxes[b, 4] / 2))
-
-
 def assign_targets(anchors, boxes, ignored, config):
     """labels (N,) in {1, 0, -1} and residual targets (N, 7) for anchors (H, W, A, 7).
 
@@ -104,10 +96,7 @@ def assign_targets(anchors, boxes, ignored, config):
     positive nor negative (Misc, Tram, Person_sitting). An anchor is positive above
     `positive_iou` BEV IoU with a positive box, and so are each positive box's best anchors
     (every anchor tied at its best IoU) of the yaw nearest the box's; negative when below
-    `negative_iou` with every box and not a best anchor of any box; otherwise ignored. With
-    `positive_inside`, every anchor of the box's nearest yaw whose centre lies inside a positive
-    box is positive too: one 3.5 x 1.5 m anchor has BEV IoU 0.54 with a van centred on it and
-    0.20 with a truck, so the anchors along them were negatives that see the vehicle (README)."""
+    `negative_iou` with every box and not a best anchor of any box; otherwise ignored."""
     t = config["targets"]
     flat = anchors.reshape(-1, 7)
     n = len(flat)
@@ -128,8 +117,6 @@ def assign_targets(anchors, boxes, ignored, config):
     tied = best_anchor_pairs(b, iou, len(boxes), t["best_anchor_tolerance"])
     aligned = aligned_pairs(a, b, tied, boxes, flat)
     labels[a[tied & (ignored[b] | ~aligned)]] = IGNORE  # best anchors are never negative
-    if t.get("positive_inside", False):                  # run configs of older code lack it
-        aligned = aligned | aligned_pairs(a, b, centre_inside_pairs(a, b, boxes, flat), boxes, flat)
     forced = aligned & ~ignored[b] & ~positive[a]       # best anchors not already positive by IoU
     first = forced.nonzero()[0][_first_per_anchor(a[forced], iou[forced])]
     positive[a[first]] = True
