@@ -18,8 +18,10 @@ def machine():
 
 
 def result_name(result):
-    parts = [result["command"].split(".")[0], result.get("config") or result.get("arch"), result.get("precision"),
-             result.get("middle")]
+    """The JSON's name in benchmarks/: command, config (a config file by its stem) or arch, precision, middle."""
+    config = result.get("config")
+    parts = [result["command"].split(".")[0], Path(config).stem if config else result.get("arch"),
+             result.get("precision"), result.get("middle")]
     return "_".join(str(p) for p in parts if p)
 
 

@@ -128,3 +128,13 @@ def test_user_errors_are_one_line_exit_2_and_write_nothing(case, args, needle, b
     assert "Traceback" not in proc.stderr
     if not case.startswith("eval"):
         assert not out.exists(), f"{case}: wrote {sorted(out.iterdir())}"
+
+
+def test_benchmark_results_are_named_by_the_config_stem():
+    from benchmarks import result_name
+    bench = {"command": "voxelnet_keras.bench", "precision": "bf16", "middle": "sparse"}
+    assert result_name({**bench, "config": "paper"}) == "voxelnet_keras_paper_bf16_sparse"    # a file in benchmarks/
+    # a config given as a path is named by its stem: no folders made under benchmarks/
+    assert result_name({**bench, "config": "/home/me/configs/wide.json"}) == "voxelnet_keras_wide_bf16_sparse"
+    assert result_name({"command": "resnet_fastai.bench", "arch": "resnet101", "precision": "fp32"}) \
+        == "resnet_fastai_resnet101_fp32"
