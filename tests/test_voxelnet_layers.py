@@ -255,3 +255,28 @@ def test_rpn_heads_equal_the_1x1_convolutions_of_the_concatenated_maps():
     assert joined.shape == (2, 8, 12, 24)
     np.testing.assert_allclose(score.numpy(), rpn.score(joined).numpy(), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(regression.numpy(), rpn.regression(joined).numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_moving_averages_keep_a_box_independent_of_points_far_from_it(sample_root):
+    """With each frame's own statistics, removing the voxels beyond x = 35 m changes the maps
+    near the sensor (x < 10 m), out of every convolution's reach; with the moving averages
+    (`inference.batchnorm: moving`, what frozen BatchNorm epochs train for) it changes nothing."""
+    import keras
+    from voxelnet_keras.data import FrameSource
+    from voxelnet_keras.model import build_model
+    from voxelnet_keras.voxelize import voxelize
+    config = load_config("small")
+    voxels = voxelize(FrameSource(sample_root, config).cloud("000001")[0], config)
+    near = voxels["coords"][:, 2] * config["voxel_size"]["x"] < 35
+    assert (~near).sum() > 500
+    near_columns = slice(0, 10 * 64 // 51)                           # x < 10 m on the 64-wide output map
+    maps = {}
+    for statistics in ("frame", "moving"):
+        config["inference"]["batchnorm"] = statistics
+        keras.utils.set_random_seed(0)
+        model = build_model(config)
+        for kept in (np.ones_like(near), near):
+            score, regression = model({k: tf.constant(x[kept][None]) for k, x in voxels.items()}, training=False)
+            maps.setdefault(statistics, []).append(np.concatenate([score, regression], -1)[0, :, near_columns])
+    assert np.abs(maps["frame"][0] - maps["frame"][1]).max() > 1e-2
+    np.testing.assert_allclose(maps["moving"][0], maps["moving"][1], atol=1e-6)

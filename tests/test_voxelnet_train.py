@@ -119,6 +119,48 @@ def test_learning_rate_schedule_is_the_papers_stretched_to_the_run():
     assert learning_rate(train, 137, 160) == 0.01 and learning_rate(train, 138, 160) == 0.001
 
 
+def test_batchnorm_freezes_after_its_epoch_stretched_to_the_run():
+    from voxelnet_keras.train import batchnorm_frozen
+    train = {"epochs": 45, "batchnorm_frozen_after_epoch": 39}
+    assert [batchnorm_frozen(train, e, 45) for e in range(1, 46)] == [False] * 39 + [True] * 6
+    assert [batchnorm_frozen(train, e, 90) for e in range(1, 91)] == [False] * 78 + [True] * 12
+    paper = {"epochs": 35, "batchnorm_frozen_after_epoch": None}
+    assert not any(batchnorm_frozen(paper, e, 35) for e in range(1, 36))
+
+
+def test_frozen_batchnorm_needs_the_moving_averages_at_inference():
+    from voxelnet_keras.config import load_config
+    from voxelnet_keras.train import check_batchnorm
+    config = load_config("small")
+    config["train"]["batchnorm_frozen_after_epoch"] = 3
+    with pytest.raises(ValueError, match="inference.batchnorm 'moving'"):
+        check_batchnorm(config)
+    config["inference"]["batchnorm"] = "moving"
+    check_batchnorm(config)
+
+
+def test_frozen_batchnorm_epochs_train_the_weights_and_keep_the_averages(sample_root, tmp_path):
+    """Epoch 2 normalises by the averages epoch 1 left: they stay to the bit, the weights move."""
+    import tensorflow as tf
+    config = tmp_path / "frozen.json"
+    config.write_text(json.dumps({"base": "small", "name": "frozen", "inference": {"batchnorm": "moving"},
+                                  "train": {"epochs": 2, "batchnorm_frozen_after_epoch": 1}}))
+    out = tmp_path / "run"
+    proc = run("voxelnet_keras.train", "--config", str(config), "--data-root", str(sample_root), "--split", "sample",
+               "--out", str(out), "--batch-size", "2", "--no-augment")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.count("BatchNorm frozen") == 1 and "Epoch 2/2 (lr 0.01, 1 replica(s) x micro-batch 1 x 2 " \
+        "accumulated, BatchNorm frozen)" in proc.stdout
+    after_1, after_2 = (tf.train.load_checkpoint(p) for p in
+                        tf.train.get_checkpoint_state(str(out / "checkpoints")).all_model_checkpoint_paths)
+    names = [n for n, _ in tf.train.list_variables(str(out / "checkpoints" / "ckpt-3"))]
+    averages = [n for n in names if n.startswith("statistics/")]
+    weights = [n for n in names if n.startswith("optimizer/_trainable_variables/")]
+    assert len(averages) == 30 and len(weights) > 30
+    assert all(np.array_equal(after_1.get_tensor(n), after_2.get_tensor(n)) for n in averages)
+    assert all(not np.array_equal(after_1.get_tensor(n), after_2.get_tensor(n)) for n in weights)
+
+
 def test_predict_writes_kitti_results(small_run, sample_root, tmp_path):
     out = tmp_path / "pred"
     proc = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",

@@ -71,6 +71,24 @@ def learning_rate(train_cfg, epoch, epochs):
     return train_cfg["learning_rate"] if epoch <= drop else train_cfg["learning_rate_after_drop"]
 
 
+def batchnorm_frozen(train_cfg, epoch, epochs):
+    """Whether BatchNorm trains on its moving averages (frozen: no longer updated) in `epoch`:
+    after `batchnorm_frozen_after_epoch`, stretched to a run of `epochs` as the rate drop is. A
+    frame's own statistics make every box depend on the rest of the frame (README); the frozen
+    epochs teach the network the fixed normalisation that inference (`inference.batchnorm:
+    moving`) then uses."""
+    after = train_cfg.get("batchnorm_frozen_after_epoch")     # run configs of older code lack it
+    return after is not None and epoch > round(after * epochs / train_cfg["epochs"])
+
+
+def check_batchnorm(config):
+    """Frozen BatchNorm epochs train the network for the moving averages: inference must use them."""
+    if config["train"].get("batchnorm_frozen_after_epoch") is not None and \
+            config["inference"].get("batchnorm", "frame") != "moving":
+        raise ValueError(f"config {config['name']!r}: train.batchnorm_frozen_after_epoch needs "
+                         "inference.batchnorm 'moving' (the statistics the frozen epochs train for)")
+
+
 def make_optimizer(keras, train_cfg):
     """SGD with momentum (the paper's), or Adam where a config asks for it (the demo's)."""
     if train_cfg.get("optimizer", "sgd") == "adam":     # run configs of older code lack the key
@@ -133,6 +151,7 @@ def main(argv=None):
 
     try:            # everything is checked before anything is written to --out, and before TensorFlow loads
         config = load_config(args.config)
+        check_batchnorm(config)
         source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
         ids = check_frames(source.data, args.split)
         val_source = FrameSource(args.data_root, config) if args.val_split else None
@@ -203,9 +222,10 @@ def main(argv=None):
 
     threshold = config["inference"]["score_threshold"]
 
-    def replica_accumulate(batch):
+    def replica_accumulate(batch, frozen):
         with tf.GradientTape() as tape:
-            score, regression = model(batch, training=True)
+            # frozen: BatchNorm normalises by its moving averages, as inference will (training=False)
+            score, regression = model(batch, training=not frozen)
             loss, cls, reg = voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config)
             scaled = optimizer.scale_loss(loss / (accum * replicas))
         grads = tape.gradient(scaled, model.trainable_variables)
@@ -214,10 +234,10 @@ def main(argv=None):
         return tf.stack([loss, cls, reg]), score_counts(score, batch["labels"], threshold)
 
     @tf.function(reduce_retracing=True)
-    def accumulate(batch):
+    def accumulate(batch, frozen):
         """Each replica's micro-batch: its gradients added to its accumulators; the losses averaged
-        and the score counts summed over the replicas."""
-        losses, counts = strategy.run(replica_accumulate, args=(batch,))
+        and the score counts summed over the replicas. `frozen`: BatchNorm on its moving averages."""
+        losses, counts = strategy.run(replica_accumulate, args=(batch, frozen))
         return (strategy.reduce(tf.distribute.ReduceOp.MEAN, losses, axis=None),
                 strategy.reduce(tf.distribute.ReduceOp.SUM, counts, axis=None))
 
@@ -268,7 +288,9 @@ def main(argv=None):
     for epoch in range(int(done.numpy()) + 1, epochs + 1):
         lr = learning_rate(train_cfg, epoch, epochs)
         optimizer.learning_rate.assign(lr)
-        print(f"Epoch {epoch}/{epochs} (lr {lr:g}, {replicas} replica(s) x micro-batch {micro} x {accum} accumulated)")
+        frozen = batchnorm_frozen(train_cfg, epoch, epochs)
+        print(f"Epoch {epoch}/{epochs} (lr {lr:g}, {replicas} replica(s) x micro-batch {micro} x {accum} accumulated"
+              f"{', BatchNorm frozen' if frozen else ''})")
         skip, saved = int(in_epoch.numpy()), partial.numpy()
         order = epoch_order(len(ids), args.seed, epoch, True, step_frames, skip, worker_index, workers, replicas > 1)
         steps = skip + math.ceil(len(order) / step_frames)
@@ -278,7 +300,7 @@ def main(argv=None):
         batches = strategy.distribute_datasets_from_function(
             lambda _: tf_dataset(source, ids, micro, epoch=epoch, order=order))
         for step, batch in enumerate(batches, skip + 1):
-            losses, batch_counts = (t.numpy() for t in accumulate(batch))
+            losses, batch_counts = (t.numpy() for t in accumulate(batch, frozen))
             if not np.all(np.isfinite(losses)):
                 sys.exit(f"error: the loss became {losses[0]} at epoch {epoch}, step {step}; training stopped. "
                          f"The last good checkpoint ({manager.latest_checkpoint or 'none yet'}) is kept.")
