@@ -14,11 +14,13 @@ from kitti.io import write_text_atomic
 REPO = Path(__file__).resolve().parent
 CACHE = REPO / ".cache" / "demo"
 FRAMES = 130
-DEMO_VERSION = 5             # raise it when the demo's models or recipe change: older caches are retrained
+DEMO_VERSION = 6             # raise it when the demo's models or recipe change: older caches are retrained
 # 30 epochs of the 65 training frames without augmentation (1,950 Adam steps, about 9 minutes here): the
 # demo's first run stays within 15 minutes, and the model fits the frames it shows (000123 is one of
-# them); the demo config's own 45 augmented epochs are for larger synthetic sets (README).
-VOXELNET_ARGS = ["--config", "demo", "--split", "train", "--seed", "0", "--epochs", "30", "--no-augment"]
+# them); the demo config's own 45 augmented epochs are for larger synthetic sets (README). `demo_fit` is
+# the demo config with each frame's BatchNorm statistics: fitting few frames, they served the demo
+# frame better than frozen BatchNorm epochs (1 of its 6 objects found instead of 3; README).
+VOXELNET_ARGS = ["--config", "demo_fit", "--split", "train", "--seed", "0", "--epochs", "30", "--no-augment"]
 CLASSIFIER_ARGS = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "6", "--stage1-lr", "3e-3",
                    "--stage2-epochs", "2", "--stage2-lr", "1e-4:1e-3", "--presize", "96", "--size", "64",
                    "--bs", "32", "--lr-find-iters", "30", "--workers", "0"]   # TensorFlow is loaded: no fork

@@ -285,7 +285,7 @@ def test_a_misspelt_config_key_is_an_error_naming_the_nearest(tmp_path):
         path.write_text(json.dumps({"base": "small", **override}))
         with pytest.raises(ValueError, match=re.escape(needle)):
             load_config(path)
-    for name in ("paper", "small", "demo"):                  # the built-in ones are all valid
+    for name in ("paper", "small", "demo", "demo_fit"):                  # the built-in ones are all valid
         assert load_config(name)["train"]["optimizer"] in ("sgd", "adam")
 
 
