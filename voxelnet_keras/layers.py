@@ -21,7 +21,8 @@ class BatchNorm(layers.Layer):
     """BatchNorm over the last axis, statistics in float32 (float64 for float64 input) over
     every other axis (for the VFE, a flat list of real points, so padding never enters them).
 
-    Training normalises by the batch's statistics and updates the moving averages. Inference
+    Training normalises by the batch's statistics and updates the moving averages (frozen epochs,
+    `train.batchnorm_frozen_after_epoch`, train with training=False: the moving averages). Inference
     (and validation, which must see what inference sees) uses `inference_statistics`: "frame",
     each input's own statistics (what training with micro-batches of one frame sees; nothing is
     updated), or "moving", the moving averages."""

@@ -35,7 +35,7 @@ def parse_args(argv=None):
         "command with the same --out resumes from its last checkpoint.",
         "python -m voxelnet_keras.train --config paper --data-root data/kitti --split train --val-split val "
         "--out runs/voxelnet --precision auto")
-    p.add_argument("--config", default="paper", help="built-in config name (paper, small, demo) or a JSON file")
+    p.add_argument("--config", default="paper", help="built-in config name (paper, small, demo, demo_fit) or a JSON file")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", default="train", help="ImageSets name or a file of frame ids to train on")
     p.add_argument("--val-split", help="frames to validate on after each epoch (losses, scores, boxes per frame, "
