@@ -64,10 +64,15 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
+def stretched(train_cfg, config_epoch, epochs):
+    """An epoch of the config's run moved to the same share of a run of `epochs`."""
+    return round(config_epoch * epochs / train_cfg["epochs"])
+
+
 def learning_rate(train_cfg, epoch, epochs):
     """The paper's step schedule (2.2: 0.01 for epochs 1-30 of 35, then 0.001), stretched to a run of
     `epochs`: the drop comes after the same share of the run. `epoch` counts from 1."""
-    drop = round(train_cfg["lr_drop_epoch"] * epochs / train_cfg["epochs"])
+    drop = stretched(train_cfg, train_cfg["lr_drop_epoch"], epochs)
     return train_cfg["learning_rate"] if epoch <= drop else train_cfg["learning_rate_after_drop"]
 
 
@@ -78,7 +83,7 @@ def batchnorm_frozen(train_cfg, epoch, epochs):
     epochs teach the network the fixed normalisation that inference (`inference.batchnorm:
     moving`) then uses."""
     after = train_cfg.get("batchnorm_frozen_after_epoch")     # run configs of older code lack it
-    return after is not None and epoch > round(after * epochs / train_cfg["epochs"])
+    return after is not None and epoch > stretched(train_cfg, after, epochs)
 
 
 def check_batchnorm(config):
