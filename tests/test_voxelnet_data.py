@@ -54,6 +54,24 @@ def test_voxelize_equals_brute_force_on_real_frames(sample):
             np.testing.assert_allclose(feats[:n, 4:], kept[:, :3] - kept[:, :3].mean(0), atol=1e-5)
 
 
+def test_centre_offsets_say_where_in_its_voxel_a_point_lies(sample):
+    """`voxel_offsets: [mean, centre]` (the demo config): features 7-9 are a point minus its voxel's
+    centre, within half a voxel; 4-6 stay the paper's offsets to the voxel mean."""
+    demo = load_config("demo")
+    lo = np.array([demo["point_range"][a][0] for a in "xyz"])
+    size = np.array([demo["voxel_size"][a] for a in "xyz"])
+    points = fov_cloud(sample, "000000")
+    v = voxelize(points, demo, np.random.default_rng(0))
+    assert v["features"].shape[-1] == 10
+    for feats, coord, n in zip(v["features"], v["coords"], v["num_points"]):
+        centre = lo + (coord[::-1] + 0.5) * size
+        np.testing.assert_allclose(feats[:n, 7:], feats[:n, :3] - centre, atol=1e-5)
+        assert np.all(np.abs(feats[:n, 7:]) <= size / 2 + 1e-5)
+        np.testing.assert_allclose(feats[:n, 4:7], feats[:n, :3] - feats[:n, :3].mean(0), atol=1e-5)
+    with pytest.raises(ValueError, match=re.escape("voxel_offsets ['center'] unknown; each is one of ['mean', 'centre']")):
+        voxelize(points, {**demo, "voxel_offsets": ["mean", "center"]})
+
+
 def test_voxels_over_t_are_sampled_at_random():
     points = np.column_stack([np.full((100, 3), [10.05, 0.05, -0.9]) + np.random.default_rng(0).uniform(0, 0.1, (100, 3)),
                               np.arange(100)]).astype(np.float32)

@@ -31,9 +31,10 @@ def gflop_per_stage(config, n_points, n_voxels, n_columns, middle="sparse"):
     `n_columns` stored columns (sparse; one count per layer, middle layers first) or the whole
     grid (dense)."""
     from .config import grid_shape
+    from .voxelize import point_features
     D, H, W = grid_shape(config)
     vfe = config["vfe_channels"]
-    widths = [7] + vfe
+    widths = [point_features(config)] + vfe
     g_vfe = sum(2 * n_points * cin * (cout // 2) for cin, cout in zip(widths[:-1], widths[1:]))
     g_vfe = (g_vfe + 2 * n_points * vfe[-1] * vfe[-1]) / 1e9
     m = config["middle_channels"]

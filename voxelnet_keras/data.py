@@ -9,7 +9,7 @@ from kitti.geometry import points_in_lidar_boxes
 from .anchors import make_anchors
 from .augment import augment
 from .targets import assign_targets
-from .voxelize import voxelize
+from .voxelize import point_features, voxelize
 
 
 def finite_points(points, where):
@@ -65,7 +65,8 @@ class FrameSource:
         return {**voxels, "labels": labels, "residuals": residuals}
 
 
-SIGNATURE = {"features": ((None, None, 7), "float32"), "coords": ((None, 3), "int32"),
+# features: (K, T, point_features(config))
+SIGNATURE = {"features": ((None, None, None), "float32"), "coords": ((None, 3), "int32"),
              "num_points": ((None,), "int32"), "labels": ((None,), "int8"), "residuals": ((None, 7), "float32")}
 
 
@@ -97,7 +98,7 @@ def tf_dataset(source, ids, batch_size, epoch=0, order=None):
         for i in order:
             yield source.example(ids[i], epoch)
 
-    signature = {k: tf.TensorSpec((s[0], T, 7) if k == "features" else s, d) for k, (s, d) in SIGNATURE.items()}
+    signature = {k: tf.TensorSpec((s[0], T, point_features(source.config)) if k == "features" else s, d) for k, (s, d) in SIGNATURE.items()}
     ds = tf.data.Dataset.from_generator(generate, output_signature=signature)
     padding = {k: tf.constant(-1 if k == "labels" else 0, d) for k, (_, d) in SIGNATURE.items()}
     return ds.padded_batch(batch_size, padding_values=padding).prefetch(2)

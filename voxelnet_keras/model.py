@@ -8,10 +8,11 @@ from keras import layers
 from .columns import layer_columns, next_columns, to_dense
 from .config import grid_shape
 from .layers import VFE, BatchNorm, ConvBNReLU, PatchDeconvBNReLU, SparseConv3DBNReLU
+from .voxelize import point_features
 
 
 class FeatureNet(layers.Layer):
-    """VFE-1(7, 32), VFE-2(32, 128), FC(128 -> 128) + BN + ReLU, max over points (2.1.1).
+    """VFE-1(7, 32) (7 + 3 with the centre offsets), VFE-2(32, 128), FC(128 -> 128) + BN + ReLU, max over points (2.1.1).
     Always float32: bfloat16's 8 mantissa bits would round the absolute coordinates to 0.5 m at
     64 m, more than a voxel and than the offsets to the voxel mean that carry the local shape."""
 
@@ -22,7 +23,7 @@ class FeatureNet(layers.Layer):
         self.bn = BatchNorm(inference_statistics=bn_statistics, dtype=self.dtype_policy)
 
     def call(self, features, point_mask, training=False):
-        """features (B, K, T, 7) with point_mask (B, K, T) -> (B, K, C); empty voxels give 0."""
+        """features (B, K, T, F) with point_mask (B, K, T) -> (B, K, C); empty voxels give 0."""
         index = tf.where(point_mask)                                      # (P, 3): b, k, t
         points = tf.gather_nd(features, index)
         B, K = tf.shape(features)[0], tf.shape(features)[1]
@@ -180,6 +181,6 @@ def build_model(config, batch_size=1, voxels=64):
     """A built VoxelNet (weights created by one call on an empty batch)."""
     model = VoxelNet(config)
     T = config["max_points_per_voxel"]
-    model({"features": tf.zeros((batch_size, voxels, T, 7)), "coords": tf.zeros((batch_size, voxels, 3), tf.int32),
+    model({"features": tf.zeros((batch_size, voxels, T, point_features(config))), "coords": tf.zeros((batch_size, voxels, 3), tf.int32),
            "num_points": tf.zeros((batch_size, voxels), tf.int32)})
     return model

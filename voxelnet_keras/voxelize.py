@@ -3,9 +3,27 @@ import numpy as np
 
 from .config import grid_shape, range_min, voxel_size
 
+# What `voxel_offsets` may name: each adds a point's (dx, dy, dz) from its voxel's point mean
+# (VoxelNet 2.1.1) or from the voxel's centre (PointPillars' x_p, y_p; where in its voxel a point lies).
+OFFSETS = ("mean", "centre")
+
+
+def point_features(config):
+    """Width of a point's VFE input: x, y, z, r, then three per entry of `voxel_offsets`."""
+    unknown = [o for o in offsets_of(config) if o not in OFFSETS]
+    if unknown:
+        raise ValueError(f"config '{config['name']}': voxel_offsets {unknown} unknown; each is one of {list(OFFSETS)}")
+    return 4 + 3 * len(offsets_of(config))
+
+
+def offsets_of(config):
+    """The config's `voxel_offsets`; a run's config.json written before the key existed had the paper's."""
+    return config.get("voxel_offsets", ["mean"])
+
 
 def voxelize(points, config, rng=None):
-    """dict with `features` (K, T, 7) float32 [x, y, z, r, x-vx, y-vy, z-vz], `coords` (K, 3)
+    """dict with `features` (K, T, F) float32 [x, y, z, r, then each of `voxel_offsets`: x-vx,
+    y-vy, z-vz from the voxel's mean (the paper's 7 features) or centre], `coords` (K, 3)
     int32 voxel indices (z, y, x), `num_points` (K,) int32. Points outside the range are
     dropped; voxels with more than T points keep T chosen at random; padded rows are zero."""
     rng = np.random.default_rng(0) if rng is None else rng
@@ -28,9 +46,11 @@ def voxelize(points, config, rng=None):
     voxel, rank, kept = voxel[keep], rank[keep], points[keep]
     num_points = np.bincount(voxel, minlength=len(first))
     mean = np.stack([np.bincount(voxel, kept[:, a], len(first)) for a in range(3)], 1) / np.maximum(num_points, 1)[:, None]
-    features = np.zeros((len(first), T, 7), dtype=np.float32)
+    centre = range_min(config) + (idx[keep] + 0.5) * voxel_size(config)
+    offsets = {"mean": kept[:, :3] - mean[voxel], "centre": kept[:, :3] - centre}
+    features = np.zeros((len(first), T, point_features(config)), dtype=np.float32)
     features[voxel, rank, :4] = kept
-    features[voxel, rank, 4:] = kept[:, :3] - mean[voxel]
+    features[voxel, rank, 4:] = np.concatenate([offsets[o] for o in offsets_of(config)], 1)
     coords = idx[first][:, ::-1].astype(np.int32)            # (z, y, x)
     big = num_points >= config["min_points_per_voxel"]
     return {"features": features[big], "coords": coords[big], "num_points": num_points[big].astype(np.int32)}
