@@ -128,13 +128,21 @@ def test_batchnorm_freezes_after_its_epoch_stretched_to_the_run():
     assert not any(batchnorm_frozen(paper, e, 35) for e in range(1, 36))
 
 
-def test_frozen_batchnorm_needs_the_moving_averages_at_inference():
-    from voxelnet_keras.config import load_config
-    from voxelnet_keras.train import check_batchnorm
+def test_frozen_batchnorm_needs_the_moving_averages_at_inference(tmp_path, sample_root, capsys):
+    """Training refuses such a config, and so does prediction (a run's config.json edited by hand)."""
+    from voxelnet_keras.config import check_batchnorm, load_config
+    from voxelnet_keras.predict import main as predict
     config = load_config("small")
     config["train"]["batchnorm_frozen_after_epoch"] = 3
     with pytest.raises(ValueError, match="inference.batchnorm 'moving'"):
         check_batchnorm(config)
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    (tmp_path / "voxelnet.weights.h5").write_bytes(b"")
+    with pytest.raises(SystemExit) as exit_:
+        predict(["--weights", str(tmp_path / "voxelnet.weights.h5"), "--data-root", str(sample_root),
+                 "--split", "sample", "--out", str(tmp_path / "out")])
+    assert exit_.value.code == 2 and "inference.batchnorm 'moving'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
     config["inference"]["batchnorm"] = "moving"
     check_batchnorm(config)
 

@@ -36,6 +36,14 @@ def load_config(name_or_path):
     return config
 
 
+def check_batchnorm(config):
+    """Frozen BatchNorm epochs train the network for the moving averages: inference must use them."""
+    if config["train"].get("batchnorm_frozen_after_epoch") is not None and \
+            config["inference"].get("batchnorm", "frame") != "moving":
+        raise ValueError(f"config {config['name']!r}: train.batchnorm_frozen_after_epoch needs "
+                         "inference.batchnorm 'moving' (the statistics the frozen epochs train for)")
+
+
 def grid_shape(config):
     """(D, H, W) voxels along (z, y, x)."""
     r, v = config["point_range"], config["voxel_size"]

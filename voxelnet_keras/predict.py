@@ -18,6 +18,8 @@ class Detector:
     """A VoxelNet with its config and anchors: LiDAR cloud -> KITTI objects, timed by stage."""
 
     def __init__(self, config, weights, precision="fp32"):
+        from .config import check_batchnorm
+        check_batchnorm(config)         # a hand-edited run config could pair frozen training with frame statistics
         weights = Path(weights)
         if not weights.is_file():                        # before TensorFlow loads: say it at once
             raise FileNotFoundError(f"VoxelNet weights {weights} not found "

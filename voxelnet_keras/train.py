@@ -86,14 +86,6 @@ def batchnorm_frozen(train_cfg, epoch, epochs):
     return after is not None and epoch > stretched(train_cfg, after, epochs)
 
 
-def check_batchnorm(config):
-    """Frozen BatchNorm epochs train the network for the moving averages: inference must use them."""
-    if config["train"].get("batchnorm_frozen_after_epoch") is not None and \
-            config["inference"].get("batchnorm", "frame") != "moving":
-        raise ValueError(f"config {config['name']!r}: train.batchnorm_frozen_after_epoch needs "
-                         "inference.batchnorm 'moving' (the statistics the frozen epochs train for)")
-
-
 def make_optimizer(keras, train_cfg):
     """SGD with momentum (the paper's), or Adam where a config asks for it (the demo's)."""
     if train_cfg.get("optimizer", "sgd") == "adam":     # run configs of older code lack the key
@@ -151,7 +143,7 @@ def main(argv=None):
         os.environ["VOXELNET_CPU_DEVICES"] = str(args.cpu_replicas)
     import numpy as np
 
-    from .config import load_config
+    from .config import check_batchnorm, load_config
     from .data import FrameSource, epoch_order, tf_dataset
 
     try:            # everything is checked before anything is written to --out, and before TensorFlow loads
