@@ -46,11 +46,11 @@ def voxelize(points, config, rng=None):
     voxel, rank, kept = voxel[keep], rank[keep], points[keep]
     num_points = np.bincount(voxel, minlength=len(first))
     mean = np.stack([np.bincount(voxel, kept[:, a], len(first)) for a in range(3)], 1) / np.maximum(num_points, 1)[:, None]
-    centre = range_min(config) + (idx[keep] + 0.5) * voxel_size(config)
-    offsets = {"mean": kept[:, :3] - mean[voxel], "centre": kept[:, :3] - centre}
+    offsets = {"mean": lambda: kept[:, :3] - mean[voxel],        # computed only where the config asks
+               "centre": lambda: kept[:, :3] - (range_min(config) + (idx[keep] + 0.5) * voxel_size(config))}
     features = np.zeros((len(first), T, point_features(config)), dtype=np.float32)
     features[voxel, rank, :4] = kept
-    features[voxel, rank, 4:] = np.concatenate([offsets[o] for o in offsets_of(config)], 1)
+    features[voxel, rank, 4:] = np.concatenate([offsets[o]() for o in offsets_of(config)], 1)
     coords = idx[first][:, ::-1].astype(np.int32)            # (z, y, x)
     big = num_points >= config["min_points_per_voxel"]
     return {"features": features[big], "coords": coords[big], "num_points": num_points[big].astype(np.int32)}
