@@ -150,6 +150,8 @@ def test_augmentation_keeps_points_in_boxes_and_reverts_collisions(sample):
         p, b = augment(points, boxes, np.random.default_rng(seed), PAPER)
         after = kitti.points_in_lidar_boxes(p, b).sum(0)
         assert np.all(after >= before)                     # every box keeps its points
+        counted = augment(points, boxes, np.random.default_rng(seed), PAPER, kitti.points_in_lidar_boxes(points, boxes))
+        np.testing.assert_array_equal(counted[0], p)       # the caller's count serves as its own
     # Two boxes side by side: any shift of one makes them overlap, so it is put back.
     twins = np.array([[10, 0, -1, 4, 2, 1.5, 0], [10, 2.0001, -1, 4, 2, 1.5, 0]], dtype=np.float64)
     _, moved = perturb_boxes(np.zeros((0, 4), np.float32), twins, np.random.default_rng(0), 0.3, 1.0)
@@ -277,8 +279,9 @@ def test_a_box_without_lidar_points_is_ignored_never_positive(sample, sample_roo
                    and abs(-(p[0] - box[0]) * s + (p[1] - box[1]) * c) <= box[4] / 2
                    and abs(p[2] - box[2]) <= box[5] / 2 for p in points)
     assert [inside(b) for b in boxes] == [674, 0]
-    assert unseen(points, boxes, PAPER).tolist() == [False, True]
-    labels, _ = assign_targets(source.anchors, boxes, ignored | unseen(points, boxes, PAPER), PAPER)
+    members = kitti.points_in_lidar_boxes(points, boxes)
+    assert unseen(members, PAPER).tolist() == [False, True]
+    labels, _ = assign_targets(source.anchors, boxes, ignored | unseen(members, PAPER), PAPER)
     iou = np.array([bev_iou(lidar_bev_rects(source.anchors.reshape(-1, 7)), lidar_bev_rects(b[None]))[:, 0] for b in boxes])
     assert np.all(labels[iou[1] > 0.35] == IGNORE) and np.all(labels[iou[1] >= iou[1].max() - 1e-6] == IGNORE)
     assert np.any(labels[iou[0] > 0.5] == POSITIVE)
@@ -288,7 +291,7 @@ def test_a_box_without_lidar_points_is_ignored_never_positive(sample, sample_roo
     for frame in synth_source.data.ids("all"):
         pts, calib, _ = synth_source.cloud(frame)
         boxes, ignored = ground_truth(synth_source.data.labels(frame), calib, PAPER)
-        empty = unseen(pts, boxes, PAPER)
+        empty = unseen(kitti.points_in_lidar_boxes(pts, boxes), PAPER)
         expected, _ = assign_targets(synth_source.anchors, boxes, ignored | empty, PAPER)
         np.testing.assert_array_equal(synth_source.example(frame)["labels"], expected)
         hidden += empty.sum()

@@ -10,11 +10,12 @@ def rotate_z(xy, angle):
     return np.stack([xy[..., 0] * c - xy[..., 1] * s, xy[..., 0] * s + xy[..., 1] * c], -1)
 
 
-def perturb_boxes(points, boxes, rng, max_rotation, translation_std):
+def perturb_boxes(points, boxes, rng, max_rotation, translation_std, members=None):
     """Turn each box and its points about the box's vertical axis by U[-r, r] and shift both by
-    N(0, std) per axis; a box that then overlaps another box (BEV) is put back."""
+    N(0, std) per axis; a box that then overlaps another box (BEV) is put back. `members`
+    (N, G): which points lie in which box, where the caller has counted them already."""
+    members = points_in_lidar_boxes(points, boxes) if members is None else members
     points, boxes = points.copy(), boxes.copy()
-    members = points_in_lidar_boxes(points, boxes)
     for i in rng.permutation(len(boxes)):
         angle = rng.uniform(-max_rotation, max_rotation)
         shift = rng.normal(0, translation_std, 3)
@@ -47,8 +48,8 @@ def global_rotation(points, boxes, angle):
     return points, boxes
 
 
-def augment(points, boxes, rng, config):
+def augment(points, boxes, rng, config, members=None):
     a = config["augment"]
-    points, boxes = perturb_boxes(points, boxes, rng, a["box_rotation"], a["box_translation_std"])
+    points, boxes = perturb_boxes(points, boxes, rng, a["box_rotation"], a["box_translation_std"], members)
     points, boxes = global_scale(points, boxes, rng.uniform(*a["global_scale"]))
     return global_rotation(points, boxes, rng.uniform(-a["global_rotation"], a["global_rotation"]))

@@ -27,13 +27,14 @@ def ground_truth(objects, calib, config):
     return boxes.astype(np.float32), np.array([o.type in classes["ignored"] for o in kept], bool)
 
 
-def unseen(points, boxes, config):
-    """Boxes holding fewer than `targets.min_points_in_box` of the frame's (FOV-cropped) points.
+def unseen(members, config):
+    """Boxes holding fewer than `targets.min_points_in_box` of the frame's (FOV-cropped) points
+    (`members` (N, G): which point lies in which box).
     A LiDAR detector cannot see them: their anchors are ignored, as an ignored class's are, not
     asked to be positive over empty space (a third of the synthetic frames' objects, all of
     occlusion 3, have no point; README)."""
     least = config["targets"].get("min_points_in_box", 0)     # run configs of older code lack it
-    return points_in_lidar_boxes(points, boxes).sum(0) < least
+    return members.sum(0) < least
 
 
 class FrameSource:
@@ -57,9 +58,10 @@ class FrameSource:
         points, calib, _ = self.cloud(frame_id)
         objects = self.data.labels(frame_id) if self.data.has_labels(frame_id) else []
         boxes, ignored = ground_truth(objects, calib, self.config)
-        ignored = ignored | unseen(points, boxes, self.config)
+        members = points_in_lidar_boxes(points, boxes)            # counted once: for both uses
+        ignored = ignored | unseen(members, self.config)
         if self.augment:
-            points, boxes = augment(points, boxes, rng, self.config)
+            points, boxes = augment(points, boxes, rng, self.config, members)
         voxels = voxelize(points, self.config, rng)
         labels, residuals = assign_targets(self.anchors, boxes, ignored, self.config)
         return {**voxels, "labels": labels, "residuals": residuals}
