@@ -14,7 +14,7 @@ from kitti.io import write_text_atomic
 REPO = Path(__file__).resolve().parent
 CACHE = REPO / ".cache" / "demo"
 FRAMES = 130
-DEMO_VERSION = 7             # raise it when the demo's models or recipe change: older caches are retrained
+DEMO_VERSION = 8             # raise it when the demo's models or recipe change: older caches are retrained
 # 30 epochs of the 65 training frames without augmentation (1,950 Adam steps, about 9 minutes here): the
 # demo's first run stays within 15 minutes, and the model fits the frames it shows (000123 is one of
 # them); the demo config's own 45 augmented epochs are for larger synthetic sets (README). `demo_fit` is
