@@ -195,11 +195,12 @@ FITTED_CLASSIFIER = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs",
 
 @pytest.fixture(scope="module")
 def fitted(sample_root, tmp_path_factory):
-    """Both networks fitted to the six sample frames: the `demo` VoxelNet (small grid, Adam; 300
-    steps) and a ResNet-18 on the frames' crops."""
+    """Both networks fitted to the six sample frames: the `demo_fit` VoxelNet (the demo's: small
+    grid, Adam, each frame's BatchNorm statistics, for fitting few frames; 300 steps) and a
+    ResNet-18 on the frames' crops."""
     from conftest import run_module
     root = tmp_path_factory.mktemp("fitted")
-    proc = run_module("voxelnet_keras.train", "--config", "demo", "--data-root", str(sample_root), "--split", "sample",
+    proc = run_module("voxelnet_keras.train", "--config", "demo_fit", "--data-root", str(sample_root), "--split", "sample",
                       "--out", str(root / "voxelnet"), "--epochs", "50", "--batch-size", "1", "--no-augment")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert run_module("resnet_fastai.crops", "--data-root", str(sample_root), "--split", "sample",
