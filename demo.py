@@ -15,8 +15,8 @@ REPO = Path(__file__).resolve().parent
 CACHE = REPO / ".cache" / "demo"
 FRAMES = 130
 DEMO_VERSION = 8             # raise it when the demo's models or recipe change: older caches are retrained
-# 30 epochs of the 65 training frames without augmentation (1,950 Adam steps, about 9 minutes here): the
-# demo's first run stays within 15 minutes, and the model fits the frames it shows (000123 is one of
+# 30 epochs of the 65 training frames without augmentation (1,950 Adam steps; about 10 minutes here at the wider layers of DEMO_VERSION 8, estimated, not timed alone): the
+# demo's first run should stay within 15 minutes, and the model fits the frames it shows (000123 is one of
 # them); the demo config's own 45 augmented epochs are for larger synthetic sets (README). `demo_fit` is
 # the demo config with each frame's BatchNorm statistics: fitting few frames, they served the demo
 # frame better than frozen BatchNorm epochs (1 of its 6 objects found instead of 3; README).
