@@ -77,6 +77,17 @@ def test_validation_and_inference_use_the_same_batchnorm_statistics(small_run, s
     assert np.mean(losses) == pytest.approx(float(history(small_run)[-1]["val_loss"]), rel=1e-4)
 
 
+def test_the_input_pipeline_runs_no_autotuning_thread(sample_root):
+    """tf.data's autotuning thread, asleep for up to 60 s between rounds, held up the end of each
+    epoch's iterator until it woke: every epoch ran to 20.5, 41, 82 or 142 s."""
+    from voxelnet_keras.config import load_config
+    from voxelnet_keras.data import FrameSource, tf_dataset
+    source = FrameSource(sample_root, load_config("small"))
+    dataset = tf_dataset(source, source.data.ids("sample")[:1], 1)
+    assert dataset.options().autotune.enabled is False
+    assert next(iter(dataset))["features"].shape[0] == 1
+
+
 @pytest.fixture(scope="module")
 def one_frame_split(tmp_path_factory):
     path = tmp_path_factory.mktemp("split") / "one.txt"

@@ -103,4 +103,9 @@ def tf_dataset(source, ids, batch_size, epoch=0, order=None):
     signature = {k: tf.TensorSpec((s[0], T, point_features(source.config)) if k == "features" else s, d) for k, (s, d) in SIGNATURE.items()}
     ds = tf.data.Dataset.from_generator(generate, output_signature=signature)
     padding = {k: tf.constant(-1 if k == "labels" else 0, d) for k, (_, d) in SIGNATURE.items()}
-    return ds.padded_batch(batch_size, padding_values=padding).prefetch(2)
+    # No autotuning: nothing here is tunable (one generator, a fixed prefetch), and its model
+    # thread, which sleeps 10 ms, 20 ms, ... up to 60 s between rounds, holds up the iterator's
+    # teardown until it wakes: every epoch ran to the next of 20.5 / 41 / 82 / 142 s (README).
+    options = tf.data.Options()
+    options.autotune.enabled = False
+    return ds.padded_batch(batch_size, padding_values=padding).prefetch(2).with_options(options)
