@@ -159,6 +159,19 @@ def test_augmentation_keeps_points_in_boxes_and_reverts_collisions(sample):
     assert (moved != twins).any(1).sum() <= 1
 
 
+def test_kept_frames_give_the_same_examples_and_stay_unchanged(sample):
+    """Augmented examples of two epochs from a FrameSource that keeps what it read equal those of
+    one that reads every frame afresh; what it keeps is read-only, so no augmentation can edit it."""
+    kept, fresh = FrameSource(sample.root, PAPER, augment=True), FrameSource(sample.root, PAPER, augment=True, cache_bytes=0)
+    frames = sample.ids("sample")[:2]
+    for epoch in (1, 2):
+        for frame in frames:
+            a, b = kept.example(frame, epoch), fresh.example(frame, epoch)
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    assert sorted(kept._frames) == frames and not fresh._frames
+    assert not any(array.flags.writeable for array in kept.frame(frames[0]))
+
+
 def test_nms_on_known_overlaps():
     boxes = np.array([[0, 0, 0, 4, 2, 1.5, 0], [0.2, 0, 0, 4, 2, 1.5, 0], [10, 0, 0, 4, 2, 1.5, 0],
                       [0, 0, 0, 4, 2, 1.5, np.pi / 2]])

@@ -37,15 +37,20 @@ def unseen(members, config):
     return members.sum(0) < least
 
 
+CACHE_BYTES = 512 * 2 ** 20     # what FrameSource keeps of the frames it has read (about 0.6 MB a frame)
+
+
 class FrameSource:
     """Turns frame ids of one data root into model inputs and training targets."""
 
-    def __init__(self, root, config, augment=False, seed=0):
+    def __init__(self, root, config, augment=False, seed=0, cache_bytes=CACHE_BYTES):
         self.data = kitti.Dataset(root)
         self.config = config
         self.anchors = make_anchors(config)
         self.augment = augment
         self.seed = seed
+        self.cache_bytes = cache_bytes
+        self._frames, self._held = {}, 0
 
     def cloud(self, frame_id):
         """FOV-cropped, finite points of a frame (paper 2.1) and its calibration and image shape."""
@@ -53,13 +58,27 @@ class FrameSource:
         points = finite_points(self.data.velodyne(frame_id), f"frame {frame_id}")
         return points[kitti.fov_mask(points, calib, shape)], calib, shape
 
-    def example(self, frame_id, epoch=0):
-        rng = np.random.default_rng([self.seed, epoch, int(frame_id)])
+    def frame(self, frame_id):
+        """What stays the same from epoch to epoch: the cropped points, the LiDAR boxes, which
+        are ignored and which point lies in which box (half of an example's numpy time). Kept,
+        read-only, until `cache_bytes` are held."""
+        if frame_id in self._frames:
+            return self._frames[frame_id]
         points, calib, _ = self.cloud(frame_id)
         objects = self.data.labels(frame_id) if self.data.has_labels(frame_id) else []
         boxes, ignored = ground_truth(objects, calib, self.config)
         members = points_in_lidar_boxes(points, boxes)            # counted once: for both uses
-        ignored = ignored | unseen(members, self.config)
+        kept = (points, boxes, ignored | unseen(members, self.config), members)
+        size = sum(a.nbytes for a in kept)
+        if self._held + size <= self.cache_bytes:
+            for a in kept:
+                a.flags.writeable = False
+            self._frames[frame_id], self._held = kept, self._held + size
+        return kept
+
+    def example(self, frame_id, epoch=0):
+        rng = np.random.default_rng([self.seed, epoch, int(frame_id)])
+        points, boxes, ignored, members = self.frame(frame_id)
         if self.augment:
             points, boxes = augment(points, boxes, rng, self.config, members)
         voxels = voxelize(points, self.config, rng)
