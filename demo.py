@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parent
 CACHE = REPO / ".cache" / "demo"
 FRAMES = 130
 DEMO_VERSION = 8             # raise it when the demo's models or recipe change: older caches are retrained
-# 30 epochs of the 65 training frames without augmentation (1,950 Adam steps; about 10 minutes here at the wider layers of DEMO_VERSION 8, estimated, not timed alone): the
+# 30 epochs of the 65 training frames without augmentation (1,950 Adam steps; 11 min 19 s of epochs here alone at the wider layers of DEMO_VERSION 8, twelfth session): the
 # demo's first run should stay within 15 minutes, and the model fits the frames it shows (000123 is one of
 # them); the demo config's own 45 augmented epochs are for larger synthetic sets (README). `demo_fit` is
 # the demo config with each frame's BatchNorm statistics: fitting few frames, they served the demo
