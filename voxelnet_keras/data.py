@@ -37,7 +37,7 @@ def unseen(members, config):
     return members.sum(0) < least
 
 
-CACHE_BYTES = 512 * 2 ** 20     # what FrameSource keeps of the frames it has read (about 0.6 MB a frame)
+CACHE_BYTES = 512 * 2 ** 20     # what FrameSource keeps of the frames it has read (about 0.33 MB a frame)
 
 
 class FrameSource:
