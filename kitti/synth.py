@@ -10,6 +10,7 @@ the image_2 camera of a real KITTI calibration cast rays into the same parts. La
 come from the scene: the 2D box is the projected 3D box clipped to the image (as
 KITTI's are), truncation from that clipping, occlusion from the render's depth buffer.
 """
+import os
 from pathlib import Path
 
 import numpy as np
@@ -302,24 +303,44 @@ def write_split_files(out, ids, seed):
     write_text_atomic(out / "ImageSets" / "all.txt", "".join(f"{i}\n" for i in ids))
 
 
-def generate(out, frames, seed=0, progress=False):
+def write_frame(training, frame_id, seed):
+    """One frame's four files; every frame has its own seed, so the bytes do not depend on who writes it."""
     import cv2
+    points, image, labels = make_frame(seed * 1_000_003 + int(frame_id))
+    ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    _write_bytes(training / "velodyne" / f"{frame_id}.bin", points.astype("<f4").tobytes())
+    _write_bytes(training / "image_2" / f"{frame_id}.png", png.tobytes())
+    write_text_atomic(training / "calib" / f"{frame_id}.txt", CALIB_TEXT)
+    write_labels(training / "label_2" / f"{frame_id}.txt", labels)
+    return frame_id
+
+
+def generate(out, frames, seed=0, progress=False, workers=None):
+    """Write `frames` frames and the split files; over `workers` processes (default: one per
+    core), started fresh (spawn: the caller may hold TensorFlow's or OpenCV's threads)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from functools import partial
     out = Path(out)
     training = out / "training"
     for sub in ("velodyne", "image_2", "calib", "label_2"):
         (training / sub).mkdir(parents=True, exist_ok=True)
     ids = [f"{i:06d}" for i in range(frames)]
-    iterator = ids
-    if progress:
-        from tqdm import tqdm
-        iterator = tqdm(ids, desc="synthetic KITTI", unit="frame")
-    for frame_id in iterator:
-        points, image, labels = make_frame(seed * 1_000_003 + int(frame_id))
-        ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        _write_bytes(training / "velodyne" / f"{frame_id}.bin", points.astype("<f4").tobytes())
-        _write_bytes(training / "image_2" / f"{frame_id}.png", png.tobytes())
-        write_text_atomic(training / "calib" / f"{frame_id}.txt", CALIB_TEXT)
-        write_labels(training / "label_2" / f"{frame_id}.txt", labels)
+    workers = min(workers or os.cpu_count() or 1, frames)
+    write = partial(write_frame, training, seed=seed)
+
+    def wait_for(written):
+        if progress:
+            from tqdm import tqdm
+            written = tqdm(written, total=frames, desc="synthetic KITTI", unit="frame")
+        for _ in written:
+            pass
+
+    if workers == 1:
+        wait_for(map(write, ids))
+    else:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            wait_for(pool.map(write, ids, chunksize=4))
     write_split_files(out, ids, seed)
     return ids
 

@@ -46,11 +46,11 @@ def test_geometry_like_real_frames(synth_root):
     assert with_points >= 0.8 * near_unoccluded and near_unoccluded > 10
 
 
-def test_same_seed_same_bytes(tmp_path):
+def test_same_seed_same_bytes_in_one_process_or_two(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    synth.generate(a, 2, seed=3)
-    synth.generate(b, 2, seed=3)
+    synth.generate(a, 3, seed=3, workers=1)
+    synth.generate(b, 3, seed=3, workers=2)
     digest = lambda root: hashlib.sha256(b"".join(p.read_bytes() for p in sorted(root.rglob("*.*")))).hexdigest()
     assert digest(a) == digest(b)
-    synth.generate(tmp_path / "c", 2, seed=4)
+    synth.generate(tmp_path / "c", 3, seed=4, workers=1)
     assert digest(tmp_path / "c") != digest(a)
