@@ -14,13 +14,15 @@ from kitti.io import write_text_atomic
 REPO = Path(__file__).resolve().parent
 CACHE = REPO / ".cache" / "demo"
 FRAMES = 130
-DEMO_VERSION = 8             # raise it when the demo's models or recipe change: older caches are retrained
-# 30 epochs of the 65 training frames without augmentation (1,950 Adam steps; 11 min 19 s of epochs here alone at the wider layers of DEMO_VERSION 8, twelfth session): the
-# demo's first run should stay within 15 minutes, and the model fits the frames it shows (000123 is one of
-# them); the demo config's own 45 augmented epochs are for larger synthetic sets (README). `demo_fit` is
-# the demo config with each frame's BatchNorm statistics: fitting few frames, they served the demo
-# frame better than frozen BatchNorm epochs (1 of its 6 objects found instead of 3; README).
-VOXELNET_ARGS = ["--config", "demo_fit", "--split", "train", "--seed", "0", "--epochs", "30", "--no-augment"]
+DEMO_VERSION = 9             # raise it when the demo's models or recipe change: older caches are retrained
+# 24 epochs of the 65 training frames without augmentation (1,560 Adam steps; 10 min 32 s here alone,
+# thirteenth session): the demo's first run should stay within 15 minutes on a 2-core CPU (30 epochs
+# took 15 min 1 s and 16 min 12 s on two days: README), and the model fits the frames it shows (000123 is one
+# of them: 6 boxes, its 5 moderate objects found); the demo config's own 45 augmented epochs are for larger
+# synthetic sets (README). `demo_fit` is the demo config with each frame's BatchNorm statistics: fitting
+# few frames, they served the demo frame better than frozen BatchNorm epochs (1 of its 6 objects found
+# instead of 3; README).
+VOXELNET_ARGS = ["--config", "demo_fit", "--split", "train", "--seed", "0", "--epochs", "24", "--no-augment"]
 CLASSIFIER_ARGS = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "6", "--stage1-lr", "3e-3",
                    "--stage2-epochs", "2", "--stage2-lr", "1e-4:1e-3", "--presize", "96", "--size", "64",
                    "--bs", "32", "--lr-find-iters", "30", "--workers", "0"]   # TensorFlow is loaded: no fork
