@@ -317,7 +317,8 @@ def write_frame(training, frame_id, seed):
 
 def generate(out, frames, seed=0, progress=False, workers=None):
     """Write `frames` frames and the split files; over `workers` processes (default: one per
-    core), started fresh (spawn: the caller may hold TensorFlow's or OpenCV's threads)."""
+    core this process may use), started fresh (spawn: the caller may hold TensorFlow's or
+    OpenCV's threads)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
     from functools import partial
@@ -326,7 +327,8 @@ def generate(out, frames, seed=0, progress=False, workers=None):
     for sub in ("velodyne", "image_2", "calib", "label_2"):
         (training / sub).mkdir(parents=True, exist_ok=True)
     ids = [f"{i:06d}" for i in range(frames)]
-    workers = min(workers or os.cpu_count() or 1, frames)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    workers = min(workers or cores, frames)
     write = partial(write_frame, training, seed=seed)
 
     def wait_for(written):
