@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .geometry import camera_bev_rects
-from .io import check_frame_id, read_labels, write_text_atomic
+from .io import check_frame_id, read_labels, save_figure_atomic, write_text_atomic
 from .iou import bev_iou_pairs, box2d_iou_pairs, camera_vertical_extent, iou_3d_pairs
 
 MIN_HEIGHT = (40, 25, 25)
@@ -417,10 +417,8 @@ def plot_curves(curves, path):
             ax.set_title(f"{cls} {metric}"), ax.set_xlim(0, 1), ax.set_ylim(0, 1.02)
             ax.set_xlabel("recall"), ax.set_ylabel("precision"), ax.legend(fontsize=7)
     fig.tight_layout()
-    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
-    fig.savefig(tmp, format="png", dpi=90)
+    save_figure_atomic(fig, path, dpi=90)
     plt.close(fig)
-    tmp.replace(path)
 
 
 def main(argv=None):

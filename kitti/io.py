@@ -1,9 +1,10 @@
-"""Readers and writers for KITTI velodyne scans, images and object labels."""
+"""Readers and writers for KITTI velodyne scans, images and object labels, and the atomic
+writes every output goes through."""
 from dataclasses import dataclass
 from pathlib import Path
 import os
 import re
-import tempfile
+import uuid
 
 import numpy as np
 
@@ -115,18 +116,41 @@ def read_labels(path, need_score=False):
             for n, line in enumerate(text.splitlines(), 1) if line.strip()]
 
 
-def write_text_atomic(path, text):
-    """Write to a temporary file beside `path`, then rename: never a half-written file."""
+def write_atomic(path, write):
+    """Run `write(tmp)` on a new file beside `path`, then rename it into place: never a
+    half-written file, and the old one stays when `write` fails. The temporary's name ends
+    with `path`'s own, for writers that go by the suffix (Keras' .weights.h5, savefig)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.with_name(f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-{path.name}")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def write_bytes_atomic(path, data):
+    write_atomic(path, lambda tmp: tmp.write_bytes(data))
+
+
+def write_text_atomic(path, text):
+    write_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def write_png_atomic(path, image):
+    """An RGB (H, W, 3) uint8 image as PNG."""
+    import cv2
+    ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise ValueError(f"{path}: OpenCV could not encode the {image.shape} image as PNG")
+    write_bytes_atomic(path, png.tobytes())
+
+
+def save_figure_atomic(fig, path, **savefig):
+    """A Matplotlib figure, in the format of `path`'s suffix."""
+    write_atomic(path, lambda tmp: fig.savefig(tmp, **savefig))
 
 
 def write_labels(path, objects):

@@ -17,7 +17,7 @@ import numpy as np
 
 from .calib import Calibration
 from .geometry import box2d_from_corners, box3d_corners, lidar_to_camera_boxes, observation_angle
-from .io import Object3D, write_labels, write_text_atomic
+from .io import Object3D, write_bytes_atomic, write_labels, write_png_atomic, write_text_atomic
 
 # The calibration of KITTI training frames 000001-000005 (image 1242 x 375).
 CALIB_TEXT = """\
@@ -305,11 +305,9 @@ def write_split_files(out, ids, seed):
 
 def write_frame(training, frame_id, seed):
     """One frame's four files; every frame has its own seed, so the bytes do not depend on who writes it."""
-    import cv2
     points, image, labels = make_frame(seed * 1_000_003 + int(frame_id))
-    ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-    _write_bytes(training / "velodyne" / f"{frame_id}.bin", points.astype("<f4").tobytes())
-    _write_bytes(training / "image_2" / f"{frame_id}.png", png.tobytes())
+    write_bytes_atomic(training / "velodyne" / f"{frame_id}.bin", points.astype("<f4").tobytes())
+    write_png_atomic(training / "image_2" / f"{frame_id}.png", image)
     write_text_atomic(training / "calib" / f"{frame_id}.txt", CALIB_TEXT)
     write_labels(training / "label_2" / f"{frame_id}.txt", labels)
     return frame_id
@@ -345,12 +343,6 @@ def generate(out, frames, seed=0, progress=False, workers=None):
             wait_for(pool.map(write, ids, chunksize=4))
     write_split_files(out, ids, seed)
     return ids
-
-
-def _write_bytes(path, data):
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
 
 
 def main(argv=None):

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import kitti
-from kitti.io import write_text_atomic
+from kitti.io import write_png_atomic, write_text_atomic
 
 CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")
 MANIFEST_FIELDS = ["path", "frame", "index", "class", "x1", "y1", "x2", "y2", "truncation", "occlusion"]
@@ -65,7 +65,6 @@ def balance(found, per_class, seed):
 
 
 def write_crops(data, chosen, out, progress=True):
-    import cv2
     from fastprogress.fastprogress import progress_bar
     rows = []
     by_frame = {}
@@ -78,11 +77,7 @@ def write_crops(data, chosen, out, progress=True):
             if crop is None:
                 continue
             rel = Path(obj.type) / f"{frame}_{index}.png"
-            (out / obj.type).mkdir(parents=True, exist_ok=True)
-            ok, png = cv2.imencode(".png", cv2.cvtColor(crop, cv2.COLOR_RGB2BGR))
-            tmp = out / rel.with_suffix(".tmp")
-            tmp.write_bytes(png.tobytes())
-            tmp.replace(out / rel)
+            write_png_atomic(out / rel, crop)
             rows.append({"path": rel.as_posix(), "frame": frame, "index": index, "class": obj.type,
                          **dict(zip(("x1", "y1", "x2", "y2"), obj.box2d)), "truncation": obj.truncation,
                          "occlusion": obj.occlusion})
@@ -90,22 +85,18 @@ def write_crops(data, chosen, out, progress=True):
 
 
 def plot_counts(counts, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt, save_figure
     names = [n for n, _ in counts.most_common()]
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.bar(names, [counts[n] for n in names], color=["C0" if n in CLASSES else "0.6" for n in names])
     ax.set_ylabel("count"), ax.set_title("Objects per class before balancing (paper Fig. 2.2)")
     plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_examples(out, rows, path, per_class=6, seed=0):
     import cv2
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt, save_figure
     rng = np.random.default_rng(seed)
     fig, axes = plt.subplots(len(CLASSES), per_class, figsize=(per_class * 1.6, len(CLASSES) * 1.6), squeeze=False)
     for r, cls in enumerate(CLASSES):
@@ -120,15 +111,7 @@ def plot_examples(out, rows, path, per_class=6, seed=0):
             if c == 0:
                 ax.set_title(cls, fontsize=9, loc="left")
     fig.suptitle("Examples of the classifier's data (paper Fig. 2.1)")
-    _save(fig, path)
-
-
-def _save(fig, path):
-    import matplotlib.pyplot as plt
-    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
-    fig.savefig(tmp, format="png", dpi=100, bbox_inches="tight")
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
 
 
 def make_crops(root, split, out, per_class=1000, seed=0, progress=True, boxes="labels"):

@@ -1,25 +1,21 @@
 """The classifier's figures: lr_find, losses, one-cycle schedules, confusion matrix (Figs. 3.2-3.8)."""
-import os
-from pathlib import Path
-
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from kitti.io import save_figure_atomic
 
-def _save(fig, path):
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    fig.savefig(tmp, format="png", dpi=100, bbox_inches="tight")
+
+def save_figure(fig, path):
+    save_figure_atomic(fig, path, dpi=100, bbox_inches="tight")
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def save_current_figure(path, title):
     fig = plt.gcf()
     fig.suptitle(title)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_history(history, path, stage):
@@ -28,7 +24,7 @@ def plot_history(history, path, stage):
     for key in ("train_loss", "valid_loss"):
         ax.plot(epochs, [r[key] for r in history], label=key)
     ax.set_xlabel("epoch"), ax.set_ylabel("loss"), ax.legend(), ax.set_title(f"ResNet {stage} losses")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_schedule(schedule, path, stage):
@@ -39,7 +35,7 @@ def plot_schedule(schedule, path, stage):
     for ax in axes:
         ax.set_xlabel("iteration")
     fig.suptitle(f"one-cycle schedule, {stage}")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_confusion(cm, classes, path):
@@ -50,4 +46,4 @@ def plot_confusion(cm, classes, path):
         for j in range(len(classes)):
             ax.text(j, i, int(cm[i, j]), ha="center", va="center", color="black")
     ax.set_xlabel("predicted"), ax.set_ylabel("actual"), ax.set_title("Confusion matrix (paper Fig. 3.8)")
-    _save(fig, path)
+    save_figure(fig, path)

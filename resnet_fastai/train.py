@@ -10,12 +10,11 @@ On several GPUs (or machines): `torchrun --nproc_per_node N -m resnet_fastai.tra
 import csv
 import io
 import json
-import os
 import time
 from pathlib import Path
 
 from kitti.cli import command_parser, fail
-from kitti.io import write_text_atomic
+from kitti.io import write_atomic, write_text_atomic
 from kitti.runs import prepare_run_dir
 
 from .distributed import broadcast_from_rank0, ddp, is_rank0, on_rank0_alone, start_processes, world
@@ -148,11 +147,10 @@ class EpochCheckpoint:
         import torch
         if not is_rank0():
             return
-        tmp = self.path.with_name(f".checkpoint.pth.{os.getpid()}.tmp")
         opt = learn.opt.state_dict()
         plain_opt = plain({"state": list(opt["state"]), "hypers": list(opt["hypers"])})
-        torch.save({**state, "model": learn.model.state_dict(), "opt": plain_opt}, tmp)
-        os.replace(tmp, self.path)
+        checkpoint = {**state, "model": learn.model.state_dict(), "opt": plain_opt}
+        write_atomic(self.path, lambda tmp: torch.save(checkpoint, tmp))
 
 
 def history_callback(checkpoint, state, start_epoch):
@@ -217,9 +215,8 @@ def evaluate(learn):
 
 def save_classifier(learn, args, out):
     import torch
-    tmp = out / f".classifier.pth.{os.getpid()}.tmp"
-    torch.save({k: v.float() if v.is_floating_point() else v for k, v in learn.model.state_dict().items()}, tmp)
-    os.replace(tmp, out / "classifier.pth")
+    weights = {k: v.float() if v.is_floating_point() else v for k, v in learn.model.state_dict().items()}
+    write_atomic(out / "classifier.pth", lambda tmp: torch.save(weights, tmp))
     meta = {"arch": args.arch, "classes": list(learn.dls.vocab), "presize": args.presize, "size": args.size,
             "normalize": {"mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225]}}
     write_text_atomic(out / "classifier.json", json.dumps(meta, indent=2))

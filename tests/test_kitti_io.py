@@ -52,6 +52,28 @@ def test_label_round_trip(sample, tmp_path):
     assert kitti.read_labels(tmp_path / "b.txt")[0].score == 0.5
 
 
+def test_a_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
+    from kitti.io import write_atomic, write_text_atomic
+    target = tmp_path / "run" / "history.csv"
+    write_text_atomic(target, "epoch\n1\n")
+
+    def dies_half_way(tmp):
+        tmp.write_text("epoch\n1\n2")
+        raise KeyboardInterrupt                 # a run stopped mid-write
+    with pytest.raises(KeyboardInterrupt):
+        write_atomic(target, dies_half_way)
+    assert target.read_text() == "epoch\n1\n"
+    assert [p.name for p in target.parent.iterdir()] == ["history.csv"]
+
+
+def test_png_written_atomically_reads_back_the_same_rgb_pixels(sample, tmp_path):
+    from kitti.io import read_image, write_png_atomic
+    image = sample.image("000001")[:40, :60]
+    write_png_atomic(tmp_path / "crop.png", image)
+    np.testing.assert_array_equal(read_image(tmp_path / "crop.png"), image)   # PNG is lossless, RGB stays RGB
+    assert [p.name for p in tmp_path.iterdir()] == ["crop.png"]
+
+
 def test_velodyne_size_not_multiple_of_16(tmp_path):
     path = tmp_path / "000000.bin"
     path.write_bytes(b"\0" * 20)

@@ -4,7 +4,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from .runio import save_figure_atomic
+from kitti.io import save_figure_atomic
 
 
 def _series(history, key):
@@ -30,5 +30,5 @@ def plot_history(history, path):
     axes[2].set_title("validation: moderate BEV AP (R11, paper protocol)")
     axes[2].set_xlabel("epoch")
     axes[2].set_ylim(0, 100)
-    save_figure_atomic(fig, path)
+    save_figure_atomic(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)

@@ -1,18 +1,14 @@
-"""Run folders: atomic writes of weights, history and figures."""
+"""Run folders: atomic writes of the weights and the history."""
 import csv
 import io
-import os
 from pathlib import Path
 
-from kitti.io import write_text_atomic
+from kitti.io import write_atomic, write_text_atomic
 
 
 def save_weights_atomic(model, path):
     """Keras writes the .weights.h5 beside the target, then it is renamed into place."""
-    path = Path(path)
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
-    model.save_weights(tmp)
-    os.replace(tmp, path)
+    write_atomic(path, lambda tmp: model.save_weights(str(tmp)))
 
 
 def write_csv_atomic(path, rows, fields):
@@ -30,9 +26,3 @@ def read_csv(path):
     with path.open() as f:
         return list(csv.DictReader(f))
 
-
-def save_figure_atomic(fig, path):
-    path = Path(path)
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
-    fig.savefig(tmp, format=path.suffix[1:], dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
