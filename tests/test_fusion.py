@@ -105,6 +105,7 @@ def weights(small_run, sample_classifier):
 
 @pytest.mark.parametrize("case,needle", [
     ("missing voxelnet weights", "VoxelNet weights"),
+    ("voxelnet weights named .h5", "must end in .weights.h5"),
     ("missing classifier weights", "classifier weights"),
     ("no data root", "does not exist"),
     ("frame not there", "999999 is not in data root"),
@@ -120,6 +121,9 @@ def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tm
     args = ["--data-root", root, "--frame", "000001", "--out", tmp_path / "out", *weights]
     if case == "missing voxelnet weights":
         args[args.index("--voxelnet-weights") + 1] = tmp_path / "none.weights.h5"
+    elif case == "voxelnet weights named .h5":
+        shutil.copy(args[args.index("--voxelnet-weights") + 1], tmp_path / "best.h5")
+        args[args.index("--voxelnet-weights") + 1] = tmp_path / "best.h5"
     elif case == "missing classifier weights":
         args[args.index("--classifier-weights") + 1] = tmp_path / "nothing"
     elif case == "no data root":

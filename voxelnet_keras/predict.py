@@ -24,6 +24,9 @@ class Detector:
         if not weights.is_file():                        # before TensorFlow loads: say it at once
             raise FileNotFoundError(f"VoxelNet weights {weights} not found "
                                     "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
+        if not weights.name.endswith(".weights.h5"):      # Keras 3 reads any other .h5 as a legacy whole model
+            raise ValueError(f"VoxelNet weights {weights}: the file name must end in .weights.h5, as training "
+                             "writes it (Keras 3 reads other names as another format); rename or link the file")
         from .backend import tf
         from .anchors import make_anchors
         from .model import build_model
