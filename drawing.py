@@ -1,11 +1,10 @@
 """The fusion's pictures: the projected 3D boxes on the camera image, and the bird's-eye view
 (points, boxes with their heading, a range grid and the camera's field of view). With `truth`
 (the frame's labels) the ground truth is drawn beside the detections, in magenta."""
-from pathlib import Path
-
 import numpy as np
 
 import kitti
+from kitti.io import write_png_atomic
 
 CLASSIFIED, UNCLASSIFIED, TRUTH = (0, 220, 0), (0, 160, 255), (255, 0, 255)     # BGR
 GRID_METRES = 10
@@ -78,7 +77,4 @@ def draw_bev(points, detections, config, path, calib=None, image_shape=None, tru
 
 def _write_png(path, bgr):
     import cv2
-    ok, data = cv2.imencode(".png", bgr)
-    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
-    tmp.write_bytes(data.tobytes())
-    tmp.replace(path)
+    write_png_atomic(path, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))

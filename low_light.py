@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from fusion import evaluate_split, fuse_frame, ground_truth_accuracy
-from kitti.io import write_text_atomic
+from kitti.io import save_figure_atomic, write_text_atomic
 
 DARKNESS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
 
@@ -38,7 +38,7 @@ def low_light_study(fusion, data, ids, out, args):
     ax.plot(g, [r["lidar_ap_moderate"] / 100 for r in rows], "^--", label="LiDAR AP, moderate (paper protocol)")
     ax.set_xlabel("darkness gamma (pixel ** gamma)"), ax.set_ylim(0, 1.05), ax.legend(fontsize=8)
     ax.set_title("Low light: the camera fades, the LiDAR does not")
-    fig.savefig(out / "low_light.png", dpi=100, bbox_inches="tight")
+    save_figure_atomic(fig, out / "low_light.png", dpi=100, bbox_inches="tight")
     plt.close(fig)
     summary = {"rows": [{k: v for k, v in r.items() if k != "lidar_boxes"} for r in rows],
                "lidar_detections_unchanged": unchanged}
