@@ -102,6 +102,18 @@ def test_bf16_training_step_at_paper_grid(sample_root, one_frame_split, tmp_path
     assert proc.returncode == 0, f"exit {proc.returncode}: {proc.stderr[-2000:]}"
     row = history(tmp_path / "run")[0]
     assert np.isfinite(float(row["loss"])) and float(row["loss"]) > 0
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["precision"] == "bf16"   # over the config's fp32
+
+
+def test_a_run_trains_in_its_configs_precision(sample_root, one_frame_split, tmp_path):
+    """Without --precision a run takes the config's train.precision (the `demo` config's bf16)."""
+    config = tmp_path / "bf16.json"
+    config.write_text(json.dumps({"base": "small", "name": "small_bf16", "train": {"precision": "bf16"}}))
+    proc = run("voxelnet_keras.train", "--config", str(config), "--data-root", str(sample_root), "--split",
+               str(one_frame_split), "--out", str(tmp_path / "run"), "--epochs", "1", "--batch-size", "1",
+               "--no-augment")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["precision"] == "bf16"
 
 
 def test_short_run_loss_falls_and_writes_outputs(small_run):

@@ -50,8 +50,9 @@ def parse_args(argv=None):
                    help="also checkpoint every N optimizer steps inside an epoch (0: every 15 minutes of "
                         "training); rerunning the command resumes from the last one, mid-epoch")
     p.add_argument("--no-augment", action="store_true", help="train without the paper's data augmentation")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="fp32",
-                   help="auto: bf16 on GPUs that have it, fp16 with loss scaling on older ones, fp32 on a CPU")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"],
+                   help="default: the config's train.precision (fp32 unless it says otherwise); auto: bf16 on "
+                        "GPUs that have it, fp16 with loss scaling on older ones, fp32 on a CPU")
     p.add_argument("--seed", type=int, default=0, help="seed of the weights, the frame order and the augmentation")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with another config")
     p.add_argument("--strategy", choices=["default", "mirrored", "multiworker"], default="default",
@@ -167,7 +168,7 @@ def main(argv=None):
     from .runio import read_csv, save_weights_atomic, write_csv_atomic
     from .plots import plot_history
 
-    precision = set_precision(args.precision)
+    precision = set_precision(args.precision or config["train"].get("precision", "fp32"))  # older run configs lack it
     try:
         strategy = make_strategy(args.strategy)
     except ValueError as err:
