@@ -1,6 +1,6 @@
 """`python fusion.py --demo`: synthetic KITTI and two small models, made on first use and cached.
 
-The first run writes 130 synthetic frames (kitti.synth), trains the `demo` VoxelNet (the small
+The first run writes 130 synthetic frames (kitti.synth), trains the `demo_fit` VoxelNet (the small
 grid, Adam) on their train split and a ResNet-18 (no download: random initialisation) on their
 crops, all on the CPU; later runs find everything in .cache/demo and go straight to the fusion.
 """
@@ -19,9 +19,10 @@ DEMO_VERSION = 9             # raise it when the demo's models or recipe change:
 # thirteenth session): the demo's first run should stay within 15 minutes on a 2-core CPU (30 epochs
 # took 15 min 1 s and 16 min 12 s on two days: README), and the model fits the frames it shows (000123 is one
 # of them: 6 boxes, its 5 moderate objects found); the demo config's own 45 augmented epochs are for larger
-# synthetic sets (README). `demo_fit` is the demo config with each frame's BatchNorm statistics: fitting
-# few frames, they served the demo frame better than frozen BatchNorm epochs (1 of its 6 objects found
-# instead of 3; README).
+# synthetic sets (README). `demo_fit` is the demo config with each frame's BatchNorm statistics (fitting
+# few frames, they served the demo frame better than frozen BatchNorm epochs: 1 of its 6 objects found
+# instead of 3; README) and, in fp32, the narrower RPN the demo config had until the fifteenth session
+# (the demo's first run must stay within 15 minutes).
 VOXELNET_ARGS = ["--config", "demo_fit", "--split", "train", "--seed", "0", "--epochs", "24", "--no-augment"]
 CLASSIFIER_ARGS = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "6", "--stage1-lr", "3e-3",
                    "--stage2-epochs", "2", "--stage2-lr", "1e-4:1e-3", "--presize", "96", "--size", "64",
