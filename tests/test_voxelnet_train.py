@@ -116,6 +116,17 @@ def test_a_run_trains_in_its_configs_precision(sample_root, one_frame_split, tmp
     assert json.loads((tmp_path / "run" / "run.json").read_text())["precision"] == "bf16"
 
 
+def test_a_precision_the_config_cannot_have_is_named():
+    from voxelnet_keras.config import load_config, training_precision
+    config = load_config("small")
+    assert training_precision(config) == "fp32" and training_precision(config, "fp16") == "fp16"
+    config["train"]["precision"] = "bf61"
+    with pytest.raises(ValueError, match="config 'small': train.precision 'bf61' is not one of fp32, bf16, fp16, auto"):
+        training_precision(config)
+    del config["train"]["precision"]                     # a run config written by older code
+    assert training_precision(config) == "fp32"
+
+
 def test_short_run_loss_falls_and_writes_outputs(small_run):
     rows = history(small_run)
     assert [int(r["epoch"]) for r in rows] == list(range(1, 9))

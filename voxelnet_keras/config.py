@@ -36,6 +36,18 @@ def load_config(name_or_path):
     return config
 
 
+PRECISIONS = ("fp32", "bf16", "fp16", "auto")     # --precision and train.precision
+
+
+def training_precision(config, override=None):
+    """The precision a run trains in: `override` (--precision), else the config's train.precision
+    (fp32 where a run config of older code lacks it)."""
+    name = override or config["train"].get("precision", "fp32")
+    if name not in PRECISIONS:
+        raise ValueError(f"config {config['name']!r}: train.precision {name!r} is not one of {', '.join(PRECISIONS)}")
+    return name
+
+
 def check_batchnorm(config):
     """Frozen BatchNorm epochs train the network for the moving averages: inference must use them."""
     if config["train"].get("batchnorm_frozen_after_epoch") is not None and \

@@ -20,6 +20,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 from kitti.cli import command_parser, fail
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
+from .config import PRECISIONS
 
 CHECKPOINT_SECONDS = 15 * 60      # default step-checkpoint interval: what a Colab disconnect may cost
 HISTORY_FIELDS = ["epoch", "steps", "loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_cls_loss",
@@ -50,7 +51,7 @@ def parse_args(argv=None):
                    help="also checkpoint every N optimizer steps inside an epoch (0: every 15 minutes of "
                         "training); rerunning the command resumes from the last one, mid-epoch")
     p.add_argument("--no-augment", action="store_true", help="train without the paper's data augmentation")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"],
+    p.add_argument("--precision", choices=PRECISIONS,
                    help="default: the config's train.precision (fp32 unless it says otherwise); auto: bf16 on "
                         "GPUs that have it, fp16 with loss scaling on older ones, fp32 on a CPU")
     p.add_argument("--seed", type=int, default=0, help="seed of the weights, the frame order and the augmentation")
@@ -144,12 +145,13 @@ def main(argv=None):
         os.environ["VOXELNET_CPU_DEVICES"] = str(args.cpu_replicas)
     import numpy as np
 
-    from .config import check_batchnorm, load_config
+    from .config import check_batchnorm, load_config, training_precision
     from .data import FrameSource, epoch_order, tf_dataset
 
     try:            # everything is checked before anything is written to --out, and before TensorFlow loads
         config = load_config(args.config)
         check_batchnorm(config)
+        precision = training_precision(config, args.precision)
         source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
         ids = check_frames(source.data, args.split)
         val_source = FrameSource(args.data_root, config) if args.val_split else None
@@ -168,7 +170,7 @@ def main(argv=None):
     from .runio import read_csv, save_weights_atomic, write_csv_atomic
     from .plots import plot_history
 
-    precision = set_precision(args.precision or config["train"].get("precision", "fp32"))  # older run configs lack it
+    precision = set_precision(precision)
     try:
         strategy = make_strategy(args.strategy)
     except ValueError as err:
