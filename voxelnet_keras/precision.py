@@ -3,7 +3,6 @@ from .backend import tf
 import keras
 
 POLICIES = {"fp32": "float32", "bf16": "mixed_bfloat16", "fp16": "mixed_float16"}
-CHOICES = [*POLICIES, "auto"]
 
 
 def resolve_precision(name):

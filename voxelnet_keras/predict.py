@@ -84,6 +84,7 @@ class Detector:
 
 def main(argv=None):
     from kitti.cli import command_parser, fail, shard, take_shard
+    from .config import PRECISIONS
     p = command_parser("python -m voxelnet_keras.predict",
                        "Run a trained VoxelNet over a split and write one KITTI result file per frame "
                        "(type Object, the VoxelNet score last).",
@@ -97,7 +98,7 @@ def main(argv=None):
     p.add_argument("--score-threshold", type=float, help="default: the config's inference.score_threshold")
     p.add_argument("--shard", type=shard, default=(0, 1), metavar="I/N",
                    help="predict only every N-th frame from the I-th: N processes fill one --out between them")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="fp32",
+    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
                    help="auto: bf16 on GPUs that have it, fp16 on older ones, fp32 on a CPU")
     args = p.parse_args(argv)
     import kitti
