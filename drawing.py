@@ -6,7 +6,7 @@ import numpy as np
 import kitti
 from kitti.io import write_png_atomic
 
-CLASSIFIED, UNCLASSIFIED, TRUTH = (0, 220, 0), (0, 160, 255), (255, 0, 255)     # BGR
+CLASSIFIED, UNCLASSIFIED, TRUTH = (0, 220, 0), (255, 160, 0), (255, 0, 255)     # RGB, as the images
 GRID_METRES = 10
 
 
@@ -25,7 +25,7 @@ def _draw_box3d(canvas, camera_box, calib, colour):
 
 def draw_image(image, detections, calib, path, truth=()):
     import cv2
-    canvas = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    canvas = image.copy()
     for obj in truth:
         if obj.type != "DontCare":
             _draw_box3d(canvas, obj.box3d, calib, TRUTH)
@@ -36,7 +36,7 @@ def draw_image(image, detections, calib, path, truth=()):
         label = f"{d['class']} {d['probability']:.2f}" if d["class"] else "unclassified"
         x1, y1 = int(d["box2d"][0]), max(int(d["box2d"][1]) - 4, 10)
         cv2.putText(canvas, label, (x1, y1), cv2.FONT_HERSHEY_SIMPLEX, 0.5, _colour(d), 1, cv2.LINE_AA)
-    _write_png(path, canvas)
+    write_png_atomic(path, canvas)
 
 
 def draw_bev(points, detections, config, path, calib=None, image_shape=None, truth=(), scale=10):
@@ -56,7 +56,7 @@ def draw_bev(points, detections, config, path, calib=None, image_shape=None, tru
     if calib is not None and image_shape is not None:                          # the camera's field of view
         for u in (0, image_shape[1] - 1):
             ray = calib.rect_to_velo(np.array([[(u - calib.P2[0, 2]) / calib.P2[0, 0] * 100, 0, 100.0]]))[0]
-            cv2.line(canvas, origin, tuple(to_pixels(ray[:2]).astype(int)), (90, 90, 0), 1)
+            cv2.line(canvas, origin, tuple(to_pixels(ray[:2]).astype(int)), (0, 90, 90), 1)
     row, col = (r["x"][1] - points[:, 0]) * scale, (r["y"][1] - points[:, 1]) * scale
     ok = (row >= 0) & (row < height) & (col >= 0) & (col < width)
     canvas[row[ok].astype(int), col[ok].astype(int)] = (200, 200, 200)
@@ -72,9 +72,4 @@ def draw_bev(points, detections, config, path, calib=None, image_shape=None, tru
                  cv2.LINE_AA)
         if name:
             cv2.putText(canvas, name, tuple(poly[0]), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
-    _write_png(path, canvas)
-
-
-def _write_png(path, bgr):
-    import cv2
-    write_png_atomic(path, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    write_png_atomic(path, canvas)
