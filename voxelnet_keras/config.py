@@ -36,7 +36,8 @@ def load_config(name_or_path):
     return config
 
 
-PRECISIONS = ("fp32", "bf16", "fp16", "auto")     # --precision and train.precision
+DTYPE_POLICIES = {"fp32": "float32", "bf16": "mixed_bfloat16", "fp16": "mixed_float16"}   # Keras policy names
+PRECISIONS = (*DTYPE_POLICIES, "auto")     # --precision and train.precision; "auto" picks one per device
 
 
 def training_precision(config, override=None):

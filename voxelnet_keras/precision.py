@@ -2,7 +2,7 @@
 from .backend import tf
 import keras
 
-POLICIES = {"fp32": "float32", "bf16": "mixed_bfloat16", "fp16": "mixed_float16"}
+from .config import DTYPE_POLICIES
 
 
 def resolve_precision(name):
@@ -20,5 +20,5 @@ def resolve_precision(name):
 def set_precision(name):
     """Set the global policy; returns the precision used (`auto` resolved)."""
     name = resolve_precision(name)
-    keras.mixed_precision.set_dtype_policy(POLICIES[name])
+    keras.mixed_precision.set_dtype_policy(DTYPE_POLICIES[name])
     return name

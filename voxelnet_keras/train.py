@@ -20,7 +20,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 from kitti.cli import command_parser, fail
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
-from .config import PRECISIONS
+from .config import PRECISIONS, check_batchnorm, load_config, training_precision
 
 CHECKPOINT_SECONDS = 15 * 60      # default step-checkpoint interval: what a Colab disconnect may cost
 HISTORY_FIELDS = ["epoch", "steps", "loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_cls_loss",
@@ -145,7 +145,6 @@ def main(argv=None):
         os.environ["VOXELNET_CPU_DEVICES"] = str(args.cpu_replicas)
     import numpy as np
 
-    from .config import check_batchnorm, load_config, training_precision
     from .data import FrameSource, epoch_order, tf_dataset
 
     try:            # everything is checked before anything is written to --out, and before TensorFlow loads
