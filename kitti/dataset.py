@@ -3,7 +3,7 @@ from pathlib import Path
 
 from .calib import Calibration
 from .errors import KittiFormatError
-from .io import check_frame_id, read_image, read_labels, read_velodyne
+from .io import KITTI_TYPES, check_frame_id, read_image, read_labels, read_velodyne
 
 LAYOUT = ("training/velodyne/<id>.bin, training/image_2/<id>.png, training/calib/<id>.txt, "
           "training/label_2/<id>.txt and ImageSets/<split>.txt")
@@ -52,7 +52,7 @@ class Dataset:
         return Calibration.from_file(self.path("calib", frame_id, ".txt"))
 
     def labels(self, frame_id):
-        return read_labels(self.path("label_2", frame_id, ".txt"))
+        return read_labels(self.path("label_2", frame_id, ".txt"), types=KITTI_TYPES)
 
     def check_frame(self, frame_id, labels=True):
         """Every file of a frame there and readable, without decoding the image or the whole

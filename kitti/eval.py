@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .geometry import camera_bev_rects
-from .io import check_frame_id, read_labels, save_figure_atomic, write_text_atomic
+from .io import KITTI_TYPES, check_frame_id, read_labels, save_figure_atomic, write_text_atomic
 from .iou import bev_iou_pairs, box2d_iou_pairs, camera_vertical_extent, iou_3d_pairs
 
 MIN_HEIGHT = (40, 25, 25)
@@ -376,7 +376,7 @@ def load_folders(gt_dir, det_dir, split=None):
             raise FileNotFoundError(f"split {split!r}: neither a file nor {path}")
         ids = [line.strip() for line in path.read_text().splitlines() if line.strip()]
     ids = [check_frame_id(i) for i in ids]
-    gts = [read_labels(gt_dir / f"{i}.txt") for i in ids]
+    gts = [read_labels(gt_dir / f"{i}.txt", types=KITTI_TYPES) for i in ids]
     dets = [read_labels(det_dir / f"{i}.txt", need_score=True) if (det_dir / f"{i}.txt").is_file() else []
             for i in ids]
     return ids, gts, dets

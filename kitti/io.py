@@ -2,6 +2,7 @@
 writes every output goes through."""
 from dataclasses import dataclass
 from pathlib import Path
+import difflib
 import os
 import re
 import uuid
@@ -11,6 +12,8 @@ import numpy as np
 from .errors import KittiFormatError
 
 FRAME_ID = re.compile(r"^[0-9]{6}$")
+# the object benchmark's label types (its devkit's readme); a ground-truth line of another type is a mistake
+KITTI_TYPES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc", "DontCare")
 
 
 def check_frame_id(frame_id):
@@ -76,10 +79,15 @@ class Object3D:
         return " ".join(fields)
 
 
-def parse_label_line(text, path, line_no, need_score=False):
+def parse_label_line(text, path, line_no, need_score=False, types=None):
     fields = text.split()
     if len(fields) < 15:
         raise KittiFormatError(path, f"{len(fields)} fields, expected 15 (16 with a score)", line_no)
+    if types is not None and fields[0] not in types:
+        close = difflib.get_close_matches(fields[0], types, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise KittiFormatError(path, f"unknown object type {fields[0]!r}{hint}, expected one of {', '.join(types)}",
+                               line_no)
     if need_score and len(fields) < 16:
         raise KittiFormatError(path, "no score column: a result line needs 16 fields, score last", line_no)
     try:
@@ -103,8 +111,9 @@ def _is_float(text):
         return False
 
 
-def read_labels(path, need_score=False):
-    """list[Object3D] from a label (15 fields) or result (16 fields) file."""
+def read_labels(path, need_score=False, types=None):
+    """list[Object3D] from a label (15 fields) or result (16 fields) file; with `types`, a line
+    of any other type is refused (ground truth: `KITTI_TYPES`)."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -112,7 +121,7 @@ def read_labels(path, need_score=False):
         raise KittiFormatError(path, "not a text file") from None
     except OSError as err:
         raise KittiFormatError(path, f"cannot read labels: {err.strerror}") from None
-    return [parse_label_line(line, path, n, need_score)
+    return [parse_label_line(line, path, n, need_score, types)
             for n, line in enumerate(text.splitlines(), 1) if line.strip()]
 
 

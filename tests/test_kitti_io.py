@@ -110,6 +110,23 @@ def test_label_too_few_fields_and_non_numeric(tmp_path):
         kitti.read_labels(path)
 
 
+def test_a_ground_truth_type_kitti_does_not_have_is_named(tmp_path):
+    line = "Carr 0.00 0 1.55 614.24 181.78 727.31 284.77 1.57 1.73 4.15 1.00 1.75 13.22 1.62\n"
+    path = tmp_path / "l.txt"
+    path.write_text("Van" + line[4:] + line)
+    with pytest.raises(kitti.KittiFormatError, match=r"l.txt, line 2: unknown object type 'Carr' \(did you mean 'Car'\?\)"):
+        kitti.read_labels(path, types=kitti.io.KITTI_TYPES)
+    assert [o.type for o in kitti.read_labels(path)] == ["Van", "Carr"]       # a result file may name any class
+    root = tmp_path / "kitti"                                                  # the dataset and the evaluation refuse it
+    (root / "training" / "label_2").mkdir(parents=True)
+    (root / "training" / "label_2" / "000000.txt").write_text(line)
+    with pytest.raises(kitti.KittiFormatError, match="000000.txt, line 1: unknown object type 'Carr'"):
+        kitti.Dataset(root).labels("000000")
+    from kitti.eval import load_folders
+    with pytest.raises(kitti.KittiFormatError, match="000000.txt, line 1: unknown object type 'Carr'"):
+        load_folders(root / "training" / "label_2", tmp_path, None)
+
+
 def test_result_needs_score(tmp_path):
     path = tmp_path / "r.txt"
     path.write_text("Car 0.00 0 1.55 614.24 181.78 727.31 284.77 1.57 1.73 4.15 1.00 1.75 13.22 1.62\n")
