@@ -5,6 +5,7 @@ from .calib import Calibration
 from .errors import KittiFormatError
 from .io import KITTI_TYPES, check_frame_id, read_image, read_labels, read_velodyne
 
+SCAN_CHECK_POINTS = 4096    # points a frame check reads: enough to tell a scan that is not KITTI's format
 LAYOUT = ("training/velodyne/<id>.bin, training/image_2/<id>.png, training/calib/<id>.txt, "
           "training/label_2/<id>.txt and ImageSets/<split>.txt")
 
@@ -56,12 +57,10 @@ class Dataset:
 
     def check_frame(self, frame_id, labels=True):
         """Every file of a frame there and readable, without decoding the image or the whole
-        cloud: calibration and labels parsed, the scan's size a whole number of points, the
-        image's header read. The first problem raises, naming the file (and line)."""
-        scan = self.path("velodyne", frame_id, ".bin")
-        if scan.stat().st_size % 16:
-            raise KittiFormatError(scan, f"velodyne scan is {scan.stat().st_size} bytes, not a multiple of 16 "
-                                         "(4 float32 per point: x, y, z, reflectance)")
+        cloud: calibration and labels parsed, the scan's size a whole number of points and its
+        first points' reflectance in [0, 1], the image's header read. The first problem raises,
+        naming the file (and line)."""
+        read_velodyne(self.path("velodyne", frame_id, ".bin"), max_points=SCAN_CHECK_POINTS)
         self.calib(frame_id)
         self.image_shape(frame_id)
         if labels:

@@ -13,6 +13,7 @@ from .errors import KittiFormatError
 
 FRAME_ID = re.compile(r"^[0-9]{6}$")
 # the object benchmark's label types (its devkit's readme); a ground-truth line of another type is a mistake
+REFLECTANCE_OUTLIERS = 0.01    # share of a scan's points with reflectance outside [0, 1] that makes it not KITTI's
 KITTI_TYPES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc", "DontCare")
 
 
@@ -24,17 +25,28 @@ def check_frame_id(frame_id):
     return frame_id
 
 
-def read_velodyne(path):
-    """(N, 4) float32 x, y, z, reflectance in the LiDAR frame."""
+def read_velodyne(path, max_points=None):
+    """(N, 4) float32 x, y, z, reflectance in the LiDAR frame; with `max_points`, only the first
+    ones (a quick check of a file's format). A scan whose reflectance is not KITTI's [0, 1] (the
+    mark of a float64 file, a missing column, or 0-255 intensity) is refused; points with NaN
+    or infinite values are the reader's to drop."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            raw = f.read(-1 if max_points is None else 16 * max_points)
     except OSError as err:
         raise KittiFormatError(path, f"cannot read velodyne scan: {err.strerror}") from None
-    if len(raw) % 16:
-        raise KittiFormatError(path, f"velodyne scan is {len(raw)} bytes, not a multiple of 16 "
+    if size % 16:
+        raise KittiFormatError(path, f"velodyne scan is {size} bytes, not a multiple of 16 "
                                      "(4 float32 per point: x, y, z, reflectance)")
-    return np.frombuffer(raw, dtype="<f4").reshape(-1, 4).astype(np.float32)
+    points = np.frombuffer(raw, dtype="<f4").reshape(-1, 4).astype(np.float32)
+    outside = np.count_nonzero((points[:, 3] < 0) | (points[:, 3] > 1))
+    if outside > REFLECTANCE_OUTLIERS * len(points):
+        raise KittiFormatError(path, f"{outside} of {len(points)} points{' read' if max_points else ''} have a "
+                                     "reflectance outside [0, 1], as KITTI's scans never do: written as float64, "
+                                     "without the reflectance column, or with intensity in 0-255 (divide it by 255)?")
+    return points
 
 
 def read_image(path):

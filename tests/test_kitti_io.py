@@ -81,6 +81,20 @@ def test_velodyne_size_not_multiple_of_16(tmp_path):
         kitti.read_velodyne(path)
 
 
+@pytest.mark.parametrize("mistake", ["float64", "no reflectance", "intensity 0-255"])
+def test_a_scan_that_is_not_kittis_is_named(sample_root, tmp_path, mistake):
+    points = kitti.read_velodyne(sample_root / "training/velodyne/000000.bin")
+    assert 0 <= points[:, 3].min() and points[:, 3].max() <= 1                    # a real scan passes
+    wrong = {"float64": points.astype(np.float64),
+             "no reflectance": points[: len(points) // 4 * 4, :3],              # 12 bytes a point, read as 16
+             "intensity 0-255": points * [1, 1, 1, 255]}[mistake]
+    path = tmp_path / "000000.bin"
+    path.write_bytes(np.ascontiguousarray(wrong, dtype=wrong.dtype if mistake == "float64" else np.float32).tobytes())
+    for points_read in (None, 4096):                                            # the reader and the frame check
+        with pytest.raises(kitti.KittiFormatError, match=r"000000.bin: .*reflectance outside \[0, 1\]"):
+            kitti.read_velodyne(path, max_points=points_read)
+
+
 @pytest.mark.parametrize("drop", ["P2", "R0_rect", "Tr_velo_to_cam"])
 def test_calibration_missing_matrix(sample_root, tmp_path, drop):
     text = (sample_root / "training/calib/000001.txt").read_text()
