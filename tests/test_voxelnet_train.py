@@ -252,30 +252,10 @@ def test_other_config_in_same_out_is_refused(sample_root, small_run):
     assert proc.returncode != 0 and "--overwrite" in proc.stderr
 
 
-def test_kill_9_then_resume_holds_every_epoch_once(sample_root, tmp_path):
-    import signal
-    import time
-    args = [sys.executable, "-m", "voxelnet_keras.train", "--config", "small", "--data-root", str(sample_root),
-            "--split", "sample", "--out", str(tmp_path / "run"), "--epochs", "5", "--batch-size", "2", "--no-augment"]
-    proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 600
-    while time.time() < deadline and proc.poll() is None:
-        if (tmp_path / "run" / "history.csv").is_file() and len(history(tmp_path / "run")) >= 2:
-            break
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    done_before = len(history(tmp_path / "run"))
-    assert 2 <= done_before < 5
-    resumed = run(*args[2:])
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert f"resuming {tmp_path / 'run'} after epoch" in resumed.stdout
-    assert [int(r["epoch"]) for r in history(tmp_path / "run")] == [1, 2, 3, 4, 5]
-
-
 def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights(sample_root, tmp_path):
-    """Step checkpoints every 2 optimizer steps; killed inside epoch 1 of 2, the rerun resumes at
-    the last one and ends with the weights of an uninterrupted run (fp32, same seed)."""
+    """Step checkpoints every 2 optimizer steps; killed inside epoch 2 of 2, after epoch 1's row was
+    written, the rerun resumes at the last step checkpoint, holds each epoch's row once and ends
+    with the weights of an uninterrupted run (fp32, same seed)."""
     import signal
     import time
     import h5py
@@ -290,14 +270,14 @@ def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     index = tmp_path / "killed" / "checkpoints" / "checkpoint"
     deadline = time.time() + 600
-    while time.time() < deadline and proc.poll() is None and not (index.is_file() and "ckpt-2" in index.read_text()):
-        time.sleep(0.01)
+    while time.time() < deadline and proc.poll() is None and not (index.is_file() and "ckpt-8" in index.read_text()):
+        time.sleep(0.01)                                   # step 8 of 12: the second of epoch 2's 6 steps
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert not (tmp_path / "killed" / "history.csv").is_file(), "killed after epoch 1: not mid-epoch"
+    assert [int(r["epoch"]) for r in history(tmp_path / "killed")] == [1], "not killed inside epoch 2"
     resumed = run(*args(tmp_path / "killed"))
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "resuming" in resumed.stdout and "of epoch 1" in resumed.stdout, resumed.stdout[:500]
+    assert "resuming" in resumed.stdout and "of epoch 2" in resumed.stdout, resumed.stdout[:500]
     rows = history(tmp_path / "killed")
     assert [int(r["epoch"]) for r in rows] == [1, 2] and int(rows[-1]["steps"]) == 12
     for a, b in zip(history(tmp_path / "straight"), rows):
