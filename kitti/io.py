@@ -12,8 +12,8 @@ import numpy as np
 from .errors import KittiFormatError
 
 FRAME_ID = re.compile(r"^[0-9]{6}$")
-# the object benchmark's label types (its devkit's readme); a ground-truth line of another type is a mistake
 REFLECTANCE_OUTLIERS = 0.01    # share of a scan's points with reflectance outside [0, 1] that makes it not KITTI's
+# the object benchmark's label types (its devkit's readme); a ground-truth line of another type is a mistake
 KITTI_TYPES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc", "DontCare")
 
 
