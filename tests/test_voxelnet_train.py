@@ -255,7 +255,8 @@ def test_other_config_in_same_out_is_refused(sample_root, small_run):
 def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights(sample_root, tmp_path):
     """Step checkpoints every 2 optimizer steps; killed inside epoch 2 of 2, after epoch 1's row was
     written, the rerun resumes at the last step checkpoint, holds each epoch's row once and ends
-    with the weights of an uninterrupted run (fp32, same seed)."""
+    with the weights of an uninterrupted run (fp32, same seed); lengthened to 3 epochs, it resumes
+    after epoch 2 (an epoch boundary) and adds one row."""
     import signal
     import time
     import h5py
@@ -292,6 +293,11 @@ def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights
     for (name, a), (_, b) in zip(weights(tmp_path / "straight" / "voxelnet.weights.h5"),
                                  weights(tmp_path / "killed" / "voxelnet.weights.h5")):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=name)
+    longer = run(*args(tmp_path / "killed"), "--epochs", "3")      # a finished run, lengthened: epoch boundary
+    assert longer.returncode == 0, longer.stderr[-2000:]
+    resuming = [line for line in longer.stdout.splitlines() if line.startswith("resuming")]
+    assert len(resuming) == 1 and resuming[0].endswith("after epoch 2"), longer.stdout[:500]
+    assert [int(r["epoch"]) for r in history(tmp_path / "killed")] == [1, 2, 3]
 
 
 def test_predict_shards_fill_one_folder_as_one_process_does(small_run, sample_root, tmp_path):
