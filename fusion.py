@@ -2,7 +2,7 @@
 each box is projected through the KITTI calibration into image_2, and the ResNet names the crop.
 
     python fusion.py --frame 000123 [--data-root data/kitti] [--voxelnet-weights W]
-        [--classifier-weights C] [--out outputs] [--score-threshold X] [--precision fp32|bf16|fp16]
+        [--classifier-weights C] [--out outputs] [--score-threshold X] [--precision fp32|bf16|fp16|auto]
     python fusion.py --split val --eval          # a whole split, scored with kitti.eval
     python fusion.py --demo --frame 000123       # no KITTI, no weights: synthetic data, small models
     python fusion.py --split val --low-light-study
@@ -25,6 +25,7 @@ import kitti
 from drawing import draw_bev, draw_image
 from kitti.cli import command_parser, shard, take_shard
 from kitti.io import write_text_atomic
+from voxelnet_keras.config import PRECISIONS
 from resnet_fastai.crops import crop_box
 
 REPO = Path(__file__).resolve().parent
@@ -60,7 +61,9 @@ def parse_args(argv=None):
     p.add_argument("--score-threshold", type=float, help="VoxelNet score threshold (default: the config's)")
     p.add_argument("--score", choices=["detector", "product"], default=DEFAULT_SCORE,
                    help="the results' score: VoxelNet's, or VoxelNet's times the class probability")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32", help="compute precision of both networks")
+    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
+                   help="compute precision of both networks; auto: bf16 on GPUs that have it, fp16 on older ones, "
+                        "fp32 on a CPU")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                    help="where the classifier runs: auto picks CUDA when torch sees a GPU")
     p.add_argument("--darken", type=float, default=1.0, metavar="GAMMA",
@@ -112,6 +115,7 @@ class Fusion:
         try:
             self.detector = Detector(self.config, voxelnet_weights, precision)
             self.classifier = Classifier.load(classifier_file, device=device, precision=precision)
+            self.precision = "+".join(dict.fromkeys((self.detector.precision, self.classifier.precision)))
         except (FileNotFoundError, ValueError) as err:
             raise UserError(str(err)) from None
 
@@ -296,7 +300,7 @@ def main(argv=None):
             warm = runs[1:] if len(runs) > 1 else runs
             ms = {s: 1000 * float(np.median([t.get(s, 0) for t in warm])) for s in STAGES}
             ms["total"] = float(sum(ms.values()))
-            write_text_atomic(args.timing_json, json.dumps({"command": "fusion", "precision": args.precision,
+            write_text_atomic(args.timing_json, json.dumps({"command": "fusion", "precision": fusion.precision,
                                                             "ms": ms, "runs": len(warm)}, indent=2))
             if args.benchmarks_md:
                 from benchmarks import update_benchmarks_md

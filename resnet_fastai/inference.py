@@ -15,6 +15,17 @@ def pick_device(name="auto"):
     return name
 
 
+def resolve_precision(name, device):
+    """"auto": bf16 on a CUDA GPU that has it, fp16 on an older one, fp32 on a CPU (the VoxelNet
+    side's rule, voxelnet_keras.precision)."""
+    import torch
+    if name != "auto":
+        return name
+    if device != "cuda":
+        return "fp32"
+    return "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+
+
 def frozen_graph(model, batch_size, size, dtype):
     """The model traced at (batch_size, 3, size, size), channels-last, frozen (BatchNorm folded
     into the convolutions) and run by oneDNN's graph fuser, under autocast to `dtype` if given:
@@ -51,7 +62,8 @@ class Classifier:
     @classmethod
     def load(cls, path, device="auto", precision="fp32", frozen=True):
         """`path`: a run folder, or its classifier.pth (classifier.json beside it); `device` cpu,
-        cuda or auto (see pick_device); `precision` bf16 or fp16 runs the network under autocast;
+        cuda or auto (see pick_device); `precision` bf16 or fp16 runs the network under autocast, auto
+        as resolve_precision picks;
         `frozen` False keeps the eager module on a CPU too."""
         import torch
         from fastai.vision.all import create_vision_model
@@ -70,7 +82,8 @@ class Classifier:
             model.load_state_dict(state)
         except Exception as err:  # torch raises several types for a corrupt or foreign file
             raise ValueError(f"cannot load classifier weights {weights}: {err}") from None
-        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"], precision=precision, frozen=frozen)
+        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"],
+                   precision=resolve_precision(precision, device), frozen=frozen)
 
     def preprocess(self, images):
         import torch

@@ -86,13 +86,14 @@ def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sampl
     proc = fusion_cli("--frame", "000001", "--data-root", sample_root, "--voxelnet-weights",
                       small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier / "classifier.pth",
                       "--out", tmp_path, "--score-threshold", "0.05", "--repeat", "2", "--timing-json",
-                      tmp_path / "timing.json", "--device", "cpu")
+                      tmp_path / "timing.json", "--device", "cpu", "--precision", "auto")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "frame 000001" in proc.stdout and "ms:" in proc.stdout
     for name in ("000001.txt", "000001.png", "000001_bev.png", "000001.json"):
         assert (tmp_path / name).is_file()
     timing = json.loads((tmp_path / "timing.json").read_text())
     assert set(timing["ms"]) >= {"load", "voxelize", "network", "classify", "total"}
+    assert timing["precision"] == "fp32"                 # auto on a CPU, for both networks
     # Timing a run does not rewrite the project's benchmark report unless asked (--benchmarks-md).
     assert report == ((REPO / "BENCHMARKS.md").read_bytes() if (REPO / "BENCHMARKS.md").is_file() else None)
     assert not (REPO / "benchmarks" / "fusion_fp32.json").exists()

@@ -31,7 +31,7 @@ class Detector:
         from .anchors import make_anchors
         from .model import build_model
         from .precision import set_precision
-        set_precision(precision)
+        self.precision = set_precision(precision)            # auto resolved
         self.tf = tf
         self.config = config
         self.anchors = make_anchors(config)
