@@ -25,8 +25,8 @@ import kitti
 from drawing import draw_bev, draw_image
 from kitti.cli import command_parser, shard, take_shard
 from kitti.io import write_text_atomic
-from voxelnet_keras.config import PRECISIONS
 from resnet_fastai.crops import crop_box
+from voxelnet_keras.config import PRECISIONS
 
 REPO = Path(__file__).resolve().parent
 DEFAULT_VOXELNET = Path("runs/voxelnet/voxelnet.weights.h5")
