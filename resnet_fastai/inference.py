@@ -53,7 +53,7 @@ class Classifier:
         import torch
         # channels-last halves the CPU time of oneDNN's convolutions (measured: BENCHMARKS.md)
         self.model, self.classes = model.eval().to(memory_format=torch.channels_last), list(classes)
-        self.precision = precision
+        self.precision = resolve_precision(precision, next(model.parameters()).device.type)
         self.presize, self.size, self.batch_size = presize, size, batch_size
         self.frozen, self.graph = frozen, None                   # built at the first CPU batch
         from .recipe import validation_pipelines
@@ -82,8 +82,7 @@ class Classifier:
             model.load_state_dict(state)
         except Exception as err:  # torch raises several types for a corrupt or foreign file
             raise ValueError(f"cannot load classifier weights {weights}: {err}") from None
-        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"],
-                   precision=resolve_precision(precision, device), frozen=frozen)
+        return cls(model.to(device), meta["classes"], meta["presize"], meta["size"], precision=precision, frozen=frozen)
 
     def preprocess(self, images):
         import torch
