@@ -1,4 +1,5 @@
 """A KITTI object-detection data root: training/{velodyne,image_2,calib,label_2} and ImageSets/."""
+import sys
 from pathlib import Path
 
 from .calib import Calibration
@@ -8,6 +9,10 @@ from .io import KITTI_TYPES, check_frame_id, read_image, read_labels, read_velod
 SCAN_CHECK_POINTS = 4096    # points a frame check reads: enough to tell a scan that is not KITTI's format
 LAYOUT = ("training/velodyne/<id>.bin, training/image_2/<id>.png, training/calib/<id>.txt, "
           "training/label_2/<id>.txt and ImageSets/<split>.txt")
+# The standard splits of VoxelNet and OpenPCDet (train 3,712 / val 3,769 of the 7,481 training frames,
+# trainval both, test the 7,518 frames of testing/), for a root unzipped from KITTI's archives,
+# which carry none.
+STANDARD_SPLITS = Path(__file__).parent / "splits"
 
 
 class Dataset:
@@ -17,16 +22,40 @@ class Dataset:
             raise FileNotFoundError(f"KITTI data root {self.root} does not exist (expected {LAYOUT})")
         self.part = self.root / part
 
+    @classmethod
+    def for_split(cls, root, split):
+        """The part of the root a split's frames are in: testing/ for `test` where the root has one
+        or no ImageSets/ (KITTI's unlabelled test frames), else training/ (a synthetic root's test split)."""
+        return cls(root, "testing" if split == "test" and cls._kitti_test(Path(root)) else "training")
+
+    @staticmethod
+    def _kitti_test(root):
+        return (root / "testing").is_dir() or not (root / "ImageSets").is_dir()
+
+    def split_file(self, split):
+        """ImageSets/<split>.txt of the root, or the standard split shipped here where the root has
+        no ImageSets/ (said in one line on stderr)."""
+        own = self.root / "ImageSets" / f"{split}.txt"
+        if (self.root / "ImageSets").is_dir() or not (STANDARD_SPLITS / f"{split}.txt").is_file():
+            return own
+        shipped = STANDARD_SPLITS / f"{split}.txt"
+        print(f"note: {self.root} has no ImageSets/: split {split!r} is the standard one shipped in {shipped}",
+              file=sys.stderr)
+        return shipped
+
     def ids(self, split):
         """Frame ids of ImageSets/<split>.txt (`split` a name like 'val' or a path to a list);
         'trainval' without its own file is train followed by val."""
         path = Path(split)
         if not path.is_file():
-            path = self.root / "ImageSets" / f"{split}.txt"
+            path = self.split_file(split)
         if not path.is_file() and split == "trainval":
             return sorted(set(self.ids("train")) | set(self.ids("val")))
         if not path.is_file():
             raise FileNotFoundError(f"split {split!r}: neither a file nor {path}")
+        if split == "test" and self.part.name == "training" and self._kitti_test(self.root):
+            raise ValueError(f"split 'test' of {self.root} lists KITTI's unlabelled testing/ frames: predict "
+                             "and fusion read them; training and evaluation need labelled frames (train, val)")
         ids = []
         for n, line in enumerate(path.read_text().splitlines(), 1):
             if line.strip():

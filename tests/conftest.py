@@ -80,7 +80,19 @@ def sample_classifier(sample_root, tmp_path_factory):
                       "--out", str(crops)).returncode == 0
     out = tmp_path_factory.mktemp("sample_classifier")
     proc = run_module("resnet_fastai.train", "--crops", str(crops), "--out", str(out), "--arch", "resnet18",
-                      "--no-pretrained", "--stage1-epochs", "3", "--stage2-epochs", "1", "--bs", "4",
+                      "--no-pretrained", "--stage1-epochs", "3", "--stage2-epochs", "1", "--batch-size", "4",
                       "--presize", "48", "--size", "32", "--lr-find-iters", "10", "--workers", "0")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
+
+
+@pytest.fixture
+def unzipped_root(sample_root, tmp_path):
+    """The sample frames in a root as KITTI's zips leave it: training/ and testing/ (no labels), no ImageSets/."""
+    for part in ("training", "testing"):
+        for kind in ("velodyne", "image_2", "calib", "label_2"):
+            (tmp_path / part / kind).mkdir(parents=True)
+            for f in (sample_root / "training" / kind).iterdir():
+                if part == "training" or kind != "label_2":
+                    (tmp_path / part / kind / f.name).symlink_to(f)
+    return tmp_path

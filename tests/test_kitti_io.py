@@ -221,3 +221,26 @@ def test_trainval_is_train_and_val_where_imagesets_has_no_such_file(sample):
     assert not (sample.root / "ImageSets" / "trainval.txt").exists()
     ids = sample.ids("trainval")
     assert ids == sorted(set(sample.ids("train")) | set(sample.ids("val"))) and len(ids) == 3712 + 3769
+
+
+def test_the_shipped_splits_are_the_standard_ones(sample_root):
+    from kitti.dataset import STANDARD_SPLITS
+    read = lambda path: path.read_text().split()
+    for name in ("train", "val", "test"):
+        assert read(STANDARD_SPLITS / f"{name}.txt") == read(sample_root / "ImageSets" / f"{name}.txt")
+    train, val, test = (read(STANDARD_SPLITS / f"{n}.txt") for n in ("train", "val", "test"))
+    assert (len(train), len(val), len(test)) == (3712, 3769, 7518) and not set(train) & set(val)
+    assert read(STANDARD_SPLITS / "trainval.txt") == sorted(train + val) == [f"{i:06d}" for i in range(7481)]
+
+
+def test_a_root_without_imagesets_falls_back_to_the_standard_splits(unzipped_root, capsys):
+    data = kitti.Dataset(unzipped_root)
+    assert len(data.ids("train")) == 3712 and len(data.ids("val")) == 3769
+    said = capsys.readouterr().err.strip().splitlines()
+    assert len(said) == 2 and all("has no ImageSets/" in line for line in said)
+    test = kitti.Dataset.for_split(unzipped_root, "test")
+    assert test.part.name == "testing" and len(test.ids("test")) == 7518
+    assert test.path("velodyne", "000003", ".bin").parent == unzipped_root / "testing" / "velodyne"
+    with pytest.raises(ValueError, match="unlabelled testing/ frames"):
+        data.ids("test")                      # training/ with KITTI's test ids would read other frames
+
