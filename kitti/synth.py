@@ -294,12 +294,18 @@ def make_frame(seed):
     return points, image, labels + dont_care
 
 
-def write_split_files(out, ids, seed):
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(len(ids))
-    n_train = max(1, len(ids) // 2)
-    for name, chosen in (("train", order[:n_train]), ("val", order[n_train:])):
-        write_text_atomic(out / "ImageSets" / f"{name}.txt", "".join(f"{ids[i]}\n" for i in sorted(chosen)))
+def write_split_files(out, ids, seed, test_frames=0):
+    """train and val: the first len(ids) - test_frames frames shuffled by `seed` and halved; test:
+    the last `test_frames` frames, made after and apart from both (so a set written with a test
+    split has the train and val of the same set written without one)."""
+    pool = len(ids) - test_frames
+    order = np.random.default_rng(seed).permutation(pool)
+    n_train = max(1, pool // 2)
+    splits = {"train": sorted(order[:n_train]), "val": sorted(order[n_train:])}
+    if test_frames:
+        splits["test"] = range(pool, len(ids))
+    for name, chosen in splits.items():
+        write_text_atomic(out / "ImageSets" / f"{name}.txt", "".join(f"{ids[i]}\n" for i in chosen))
     write_text_atomic(out / "ImageSets" / "all.txt", "".join(f"{i}\n" for i in ids))
 
 
@@ -313,8 +319,8 @@ def write_frame(training, frame_id, seed):
     return frame_id
 
 
-def generate(out, frames, seed=0, progress=False, workers=None):
-    """Write `frames` frames and the split files; over `workers` processes (default: one per
+def generate(out, frames, seed=0, progress=False, workers=None, test_frames=0):
+    """Write `frames` frames and the split files (`write_split_files`); over `workers` processes (default: one per
     core this process may use), started fresh (spawn: the caller may hold TensorFlow's or
     OpenCV's threads)."""
     import multiprocessing
@@ -341,24 +347,27 @@ def generate(out, frames, seed=0, progress=False, workers=None):
     else:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             wait_for(pool.map(write, ids, chunksize=4))
-    write_split_files(out, ids, seed)
+    write_split_files(out, ids, seed, test_frames)
     return ids
 
 
 def main(argv=None):
-    from .cli import command_parser
+    from .cli import command_parser, count, out_folder, positive_int
     parser = command_parser("python -m kitti.synth",
                             "Write synthetic KITTI: ray-cast LiDAR and rendered camera images of simple street "
-                            "scenes, with labels, calibration and train/val split files (half each).",
-                            "python -m kitti.synth --out data/synth --frames 300")
-    parser.add_argument("--out", required=True, help="data root to write (KITTI layout)")
-    parser.add_argument("--frames", type=int, default=20, help="number of frames")
+                            "scenes, with labels, calibration and split files: the last --test-frames frames are "
+                            "the test split, the others are shuffled and halved into train and val.",
+                            "python -m kitti.synth --out data/synth --frames 450")
+    parser.add_argument("--out", type=out_folder, required=True, help="data root to write (KITTI layout)")
+    parser.add_argument("--frames", type=positive_int, default=20, help="number of frames")
+    parser.add_argument("--test-frames", type=count, help="frames of the test split (default: a third of --frames)")
     parser.add_argument("--seed", type=int, default=0, help="seed: the same seed writes the same bytes")
     args = parser.parse_args(argv)
-    if args.frames < 1:
-        parser.error("--frames must be at least 1")
-    generate(args.out, args.frames, args.seed, progress=True)
-    print(f"wrote {args.frames} synthetic frames to {args.out}")
+    test_frames = args.frames // 3 if args.test_frames is None else args.test_frames
+    if test_frames >= args.frames:
+        parser.error(f"--test-frames {test_frames}: must be under --frames {args.frames} (train needs a frame)")
+    generate(args.out, args.frames, args.seed, progress=True, test_frames=test_frames)
+    print(f"wrote {args.frames} synthetic frames to {args.out} ({test_frames} of them the test split)")
 
 
 if __name__ == "__main__":

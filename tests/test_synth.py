@@ -13,6 +13,18 @@ def test_layout_and_splits(synth_root):
     assert sorted(train + val) == [f"{i:06d}" for i in range(10)] and not set(train) & set(val)
 
 
+def test_test_split_is_disjoint_and_keeps_train_and_val(tmp_path):
+    """The last frames are the test split; train and val are those of the same set without one."""
+    ids = [f"{i:06d}" for i in range(12)]
+    synth.write_split_files(tmp_path / "a", ids, seed=5, test_frames=4)
+    synth.write_split_files(tmp_path / "b", ids[:8], seed=5)
+    a, b = kitti.Dataset(tmp_path / "a"), kitti.Dataset(tmp_path / "b")
+    train, val, test = a.ids("train"), a.ids("val"), a.ids("test")
+    assert test == ids[8:] and len(train) == len(val) == 4
+    assert not (set(train) | set(val)) & set(test) and sorted(train + val + test) == ids
+    assert (train, val) == (b.ids("train"), b.ids("val"))
+
+
 def test_all_five_classes_and_dont_care(synth_root):
     data = kitti.Dataset(synth_root)
     for frame in data.ids("all")[:5]:

@@ -9,7 +9,7 @@ import kitti
 from kitti.geometry import lidar_bev_rects
 from kitti.iou import bev_iou
 from voxelnet_keras.anchors import make_anchors
-from voxelnet_keras.augment import augment, perturb_boxes
+from voxelnet_keras.augment import augment, flip_y, perturb_boxes
 from voxelnet_keras.config import grid_shape, load_config
 from voxelnet_keras.data import FrameSource, finite_points, ground_truth
 from voxelnet_keras.postprocess import merge_clusters, rotated_nms
@@ -139,6 +139,41 @@ def test_target_assignment_on_hand_made_boxes():
     assert labels[1001] == NEGATIVE
     no_boxes, _ = assign_targets(grid, np.zeros((0, 7)), np.zeros(0, bool), PAPER)
     assert np.all(no_boxes == NEGATIVE)                    # a frame without labels: all negative
+
+
+@pytest.mark.parametrize("name, size, yaw", [("truck", (10.0, 2.6, 3.5), 0.0), ("pedestrian", (0.8, 0.6, 1.7), 0.3),
+                                             ("diagonal car", (4.2, 1.8, 1.5), np.pi / 4)])
+def test_anchors_centred_inside_a_box_are_never_negative(name, size, yaw):
+    """With inside_box_never_negative, every anchor whose centre lies in the box's footprint is
+    positive or ignored; without it, some are negative (a truck's, a diagonal car's); anchors
+    outside the footprint are labelled alike by both rules."""
+    box = np.array([[20.1, 3.3, -0.8, *size, yaw]])
+    on, off = (dict(PAPER, targets=dict(PAPER["targets"], inside_box_never_negative=rule)) for rule in (True, False))
+    grid = make_anchors(PAPER)
+    anchors = grid.reshape(-1, 7)
+    rel = anchors[:, :2] - box[0, :2]
+    along = rel[:, 0] * np.cos(yaw) + rel[:, 1] * np.sin(yaw)
+    across = -rel[:, 0] * np.sin(yaw) + rel[:, 1] * np.cos(yaw)
+    inside = (np.abs(along) <= size[0] / 2) & (np.abs(across) <= size[1] / 2)
+    assert inside.sum() >= 2
+    with_rule, without = (assign_targets(grid, box, np.zeros(1, bool), cfg)[0] for cfg in (on, off))
+    assert not np.any(with_rule[inside] == NEGATIVE)
+    assert np.all(with_rule[~inside] == without[~inside])
+    assert np.all(with_rule[inside & (without != NEGATIVE)] == without[inside & (without != NEGATIVE)])
+    if name != "pedestrian":
+        assert np.any(without[inside] == NEGATIVE)
+
+
+def test_flip_mirrors_points_and_boxes_and_keeps_points_in_their_box(sample):
+    points = sample.velodyne("000000")
+    objects = [o for o in sample.labels("000000") if o.type != "DontCare"]
+    boxes = kitti.camera_to_lidar_boxes(np.array([o.box3d for o in objects]), sample.calib("000000"))
+    flipped_points, flipped_boxes = flip_y(points, boxes)
+    np.testing.assert_array_equal(flipped_points[:, 1], -points[:, 1])
+    np.testing.assert_array_equal(flipped_points[:, [0, 2, 3]], points[:, [0, 2, 3]])
+    np.testing.assert_allclose(flip_y(*flip_y(points, boxes))[1], boxes, atol=1e-6)
+    np.testing.assert_array_equal(kitti.points_in_lidar_boxes(flipped_points, flipped_boxes),
+                                  kitti.points_in_lidar_boxes(points, boxes))
 
 
 def test_augmentation_keeps_points_in_boxes_and_reverts_collisions(sample):

@@ -75,6 +75,22 @@ def test_loss_against_hand_computation():
     assert float(total) == pytest.approx(expected_cls + 1.625, rel=1e-5)
 
 
+def test_focal_loss_against_hand_computation():
+    """Sigmoid focal loss: sum over positives and negatives of -alpha_t (1 - p_t)^gamma log p_t, / N_pos."""
+    config = load_config("paper")
+    config["loss"].update(classification="focal", focal_alpha=0.25, focal_gamma=2.0)
+    z = np.array([2.0, -1.0, 0.5, 3.0, -4.0])
+    labels = np.array([[1, 0, -1, 0, 1]], np.int8)
+    zeros = lambda *s: np.zeros(s, np.float32)
+    _, cls, _ = voxelnet_loss(z.astype(np.float32).reshape(1, 1, 5, 1), zeros(1, 1, 5, 7), labels, zeros(1, 5, 7), config)
+    p = 1 / (1 + np.exp(-z))
+    pos = [0.25 * (1 - p[i]) ** 2 * -np.log(p[i]) for i in (0, 4)]
+    neg = [0.75 * p[i] ** 2 * -np.log(1 - p[i]) for i in (1, 3)]
+    assert float(cls) == pytest.approx((sum(pos) + sum(neg)) / 2, rel=1e-5)
+    # a sure negative (p = 0.018) weighs far less than under eq. 1.8's BCE: (1 - p_t)^2 = 3e-4
+    assert neg[0] / (0.75 * -np.log(1 - p[1])) == pytest.approx(p[1] ** 2)
+
+
 def test_matmul_kernel_gradients_only_where_no_gpu():
     """The CPU workaround is chosen only without a GPU; asked for, either path is taken."""
     has_gpu = bool(tf.config.list_physical_devices("GPU"))

@@ -48,8 +48,19 @@ def global_rotation(points, boxes, angle):
     return points, boxes
 
 
+def flip_y(points, boxes):
+    """The mirror image across the x axis (left and right swapped): y -> -y, yaw -> -yaw."""
+    points, boxes = points.copy(), boxes.copy()
+    points[:, 1] *= -1
+    boxes[:, 1] *= -1
+    boxes[:, 6] = limit_angle(-boxes[:, 6])
+    return points, boxes
+
+
 def augment(points, boxes, rng, config, members=None):
     a = config["augment"]
     points, boxes = perturb_boxes(points, boxes, rng, a["box_rotation"], a["box_translation_std"], members)
+    if a["flip_probability"] and rng.uniform() < a["flip_probability"]:   # no draw when off: same stream
+        points, boxes = flip_y(points, boxes)
     points, boxes = global_scale(points, boxes, rng.uniform(*a["global_scale"]))
     return global_rotation(points, boxes, rng.uniform(-a["global_rotation"], a["global_rotation"]))

@@ -89,6 +89,14 @@ def aligned_pairs(a, b, tied, boxes, anchors, tolerance=1e-6):
     return tied & (turn <= nearest[b] + tolerance)
 
 
+def centres_inside(anchors, boxes):
+    """bool per (anchor, box) pair: the anchor's centre lies in the box's bird's-eye footprint."""
+    d = anchors[:, :2] - boxes[:, :2]
+    c, s = np.cos(boxes[:, 6]), np.sin(boxes[:, 6])
+    along, across = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
+    return (np.abs(along) <= boxes[:, 3] / 2) & (np.abs(across) <= boxes[:, 4] / 2)
+
+
 def assign_targets(anchors, boxes, ignored, config):
     """labels (N,) in {1, 0, -1} and residual targets (N, 7) for anchors (H, W, A, 7).
 
@@ -96,7 +104,9 @@ def assign_targets(anchors, boxes, ignored, config):
     positive nor negative (Misc, Tram, Person_sitting). An anchor is positive above
     `positive_iou` BEV IoU with a positive box, and so are each positive box's best anchors
     (every anchor tied at its best IoU) of the yaw nearest the box's; negative when below
-    `negative_iou` with every box and not a best anchor of any box; otherwise ignored."""
+    `negative_iou` with every box and not a best anchor of any box; otherwise ignored. With
+    `inside_box_never_negative`, an anchor whose centre lies in a box's bird's-eye footprint is
+    not negative either (one 3.5 x 1.5 m anchor inside a truck reaches IoU 0.35 at few places)."""
     t = config["targets"]
     flat = anchors.reshape(-1, 7)
     n = len(flat)
@@ -121,6 +131,9 @@ def assign_targets(anchors, boxes, ignored, config):
     first = forced.nonzero()[0][_first_per_anchor(a[forced], iou[forced])]
     positive[a[first]] = True
     best_box[a[first]] = b[first]
+    if t["inside_box_never_negative"]:
+        inside = a[centres_inside(flat[a], boxes[b])]
+        labels[inside[labels[inside] == NEGATIVE]] = IGNORE
     labels[positive] = POSITIVE
     residuals[positive] = encode(boxes[best_box[positive]], flat[positive])
     return labels, residuals
