@@ -26,7 +26,7 @@ DEMO_VERSION = 9             # raise it when the demo's models or recipe change:
 VOXELNET_ARGS = ["--config", "demo_fit", "--split", "train", "--seed", "0", "--epochs", "24", "--no-augment"]
 CLASSIFIER_ARGS = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "6", "--stage1-lr", "3e-3",
                    "--stage2-epochs", "2", "--stage2-lr", "1e-4:1e-3", "--presize", "96", "--size", "64",
-                   "--bs", "32", "--lr-find-iters", "30", "--workers", "0"]   # TensorFlow is loaded: no fork
+                   "--batch-size", "32", "--lr-find-iters", "30", "--workers", "0"]   # TensorFlow is loaded: no fork
 
 
 def prepare_demo(cache=CACHE):

@@ -2,9 +2,9 @@
 each box is projected through the KITTI calibration into image_2, and the ResNet names the crop.
 
     python fusion.py --frame 000123 [--data-root data/kitti] [--voxelnet-weights W]
-        [--classifier-weights C] [--out outputs] [--score-threshold X] [--precision fp32|bf16|fp16|auto]
+        [--classifier-weights C] [--out outputs] [--score-threshold X] [--precision auto|fp32|bf16|fp16]
     python fusion.py --split val --eval          # a whole split, scored with kitti.eval
-    python fusion.py --demo --frame 000123       # no KITTI, no weights: synthetic data, small models
+    python fusion.py --demo                      # no KITTI, no weights: synthetic data, small models
     python fusion.py --split val --low-light-study
 
 Exit status 2 with one line on stderr for bad input (missing weights, data root, frame, file).
@@ -23,7 +23,7 @@ import numpy as np
 
 import kitti
 from drawing import draw_bev, draw_image
-from kitti.cli import command_parser, shard, take_shard
+from kitti.cli import command_parser, out_folder, positive_float, positive_int, probability, shard, take_shard
 from kitti.io import write_text_atomic
 from resnet_fastai.crops import crop_box
 from voxelnet_keras.config import PRECISIONS
@@ -31,6 +31,7 @@ from voxelnet_keras.config import PRECISIONS
 REPO = Path(__file__).resolve().parent
 DEFAULT_VOXELNET = Path("runs/voxelnet/voxelnet.weights.h5")
 DEFAULT_CLASSIFIER = Path("runs/classifier/classifier.pth")
+DEMO_FRAME = "000123"        # what --demo shows without --frame
 DEFAULT_SCORE = "product"    # measured against "detector" on the sample frames and synthetic val (README)
 MIN_CROP_PIXELS = 8          # a projected box narrower or lower than this is too small to classify
 STAGES = ("load", "fov", "voxelize", "network", "postprocess", "project", "classify")
@@ -46,7 +47,7 @@ def parse_args(argv=None):
                        "Velodyne cloud, each box is projected into image_2 through the calibration, and the "
                        "ResNet classifier names its crop. Writes the KITTI results, two pictures and a JSON "
                        "per frame.",
-                       "python fusion.py --frame 000123        (or: python fusion.py --demo --frame 000123)")
+                       "python fusion.py --frame 000123        (or, with no KITTI and no weights: python fusion.py --demo)")
     p.add_argument("--frame", help="six-digit KITTI frame id, e.g. 000123")
     p.add_argument("--split", help="run every frame of ImageSets/<split>.txt (or a file of ids)")
     p.add_argument("--shard", type=shard, metavar="I/N",
@@ -56,25 +57,32 @@ def parse_args(argv=None):
     p.add_argument("--voxelnet-config", help="config name or path (default: config.json beside the weights, else paper)")
     p.add_argument("--classifier-weights", default=str(DEFAULT_CLASSIFIER),
                    help="classifier.pth (classifier.json beside it) or its run folder")
-    p.add_argument("--out", default="outputs", help="folder for the results, pictures and JSON")
+    p.add_argument("--out", type=out_folder, default="outputs", help="folder for the results, pictures and JSON")
     p.add_argument("--show-gt", action="store_true", help="draw the frame's labels (magenta) beside the detections")
-    p.add_argument("--score-threshold", type=float, help="VoxelNet score threshold (default: the config's)")
+    p.add_argument("--score-threshold", type=probability, help="VoxelNet score threshold (default: the config's)")
     p.add_argument("--score", choices=["detector", "product"], default=DEFAULT_SCORE,
                    help="the results' score: VoxelNet's, or VoxelNet's times the class probability")
-    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
-                   help="compute precision of both networks; auto: bf16 on GPUs that have it, fp16 on older ones, "
-                        "fp32 on a CPU")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="compute precision of both networks; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                    help="where the classifier runs: auto picks CUDA when torch sees a GPU")
-    p.add_argument("--darken", type=float, default=1.0, metavar="GAMMA",
+    p.add_argument("--darken", type=positive_float, default=1.0, metavar="GAMMA",
                    help="darken the camera image (pixel^GAMMA) before classification; 1 = unchanged")
     p.add_argument("--eval", action="store_true", help="with --split: score the fused results (OUT/eval.json)")
     p.add_argument("--low-light-study", action="store_true", help="with --split: accuracy and AP against darkness")
-    p.add_argument("--demo", action="store_true", help="synthetic KITTI and small models, made on first use")
-    p.add_argument("--repeat", type=int, default=1, help="run the frame N times (timing)")
+    p.add_argument("--demo", action="store_true",
+                   help="synthetic KITTI and two small models, made on first use and cached in .cache/demo (the first "
+                        "run trains both on the CPU: about 15 minutes on 2 cores; later runs take seconds); "
+                        f"shows frame {DEMO_FRAME} unless --frame or --split says otherwise")
+    p.add_argument("--demo-cache", metavar="DIR", type=out_folder,
+                   help="where --demo keeps its data and models (default: .cache/demo in the clone; on Colab a "
+                        "Drive folder keeps them)")
+    p.add_argument("--repeats", type=positive_int, default=1, help="run the frame N times (timing)")
     p.add_argument("--timing-json", help="write median ms per stage (after warm-up) here")
     p.add_argument("--benchmarks-md", action="store_true", help="with --timing-json: add the figures to BENCHMARKS.md")
     args = p.parse_args(argv)
+    if args.demo and not (args.frame or args.split):
+        args.frame = DEMO_FRAME
     if bool(args.frame) == bool(args.split):
         p.error("give either --frame ID or --split NAME")
     if (args.eval or args.low_light_study) and not args.split:
@@ -260,11 +268,11 @@ def main(argv=None):
             kitti.check_frame_id(args.frame)
         if args.demo:
             from demo import prepare_demo
-            paths = prepare_demo()
+            paths = prepare_demo(*([args.demo_cache] if args.demo_cache else []))
             args.data_root, args.voxelnet_weights, args.classifier_weights = (
                 str(paths["data_root"]), str(paths["voxelnet"]), str(paths["classifier"]))
         try:
-            data = kitti.Dataset(args.data_root)
+            data = kitti.Dataset.for_split(args.data_root, args.split)
         except FileNotFoundError as err:
             raise UserError(f"{err}; get KITTI's object data into it, or run `python fusion.py --demo --frame 000123`")
         ids = data.ids(args.split) if args.split else [args.frame]
@@ -283,7 +291,7 @@ def main(argv=None):
             from tqdm import tqdm
             iterator = tqdm(ids, desc="fusion", unit="frame")
         for frame in iterator:
-            for _ in range(args.repeat):
+            for _ in range(args.repeats):
                 runs.append(fuse_frame(fusion, data, frame, out, args, quiet=len(ids) > 1)[1])
         if args.eval and args.split:
             scores = evaluate_split(data, ids, out)

@@ -6,7 +6,7 @@ python gpu_check.py --tiny --json out.json                     # small sizes, ru
 
 Prints, per part: time per step (VoxelNet) or per epoch (classifier), peak accelerator memory,
 and the precision the kernels ran in (bf16 where the GPU has it, fp16 with loss scaling where
-not, fp32 on a CPU unless --precision says otherwise).
+not; on a CPU bf16 where it computes bf16 natively, else fp32; --precision overrides).
 """
 import argparse
 import json
@@ -32,7 +32,7 @@ def voxelnet_part(root, work, sizes, precision):
     from voxelnet_keras.precision import resolve_precision
     from voxelnet_keras.runio import read_csv
     gpus = tf.config.list_physical_devices("GPU")
-    precision = resolve_precision(precision or "auto")
+    precision = resolve_precision(precision)
     split = work / "steps.txt"
     ids = (root / "ImageSets" / "train.txt").read_text().split()
     split.write_text("\n".join((ids * sizes["steps"])[:sizes["steps"]]) + "\n")
@@ -50,14 +50,14 @@ def classifier_part(root, work, sizes, precision):
     import torch
     from resnet_fastai import crops, train
     gpu = torch.cuda.is_available()
-    if precision is None:
-        precision = "fp32" if not gpu else ("bf16" if torch.cuda.is_bf16_supported() else "fp16")
+    from resnet_fastai.inference import resolve_precision
+    precision = resolve_precision(precision, "cuda" if gpu else "cpu")
     crops.make_crops(root, "train", work / "crops", per_class=sizes["per_class"], seed=0, progress=False)
     start = time.perf_counter()
     train.main(["--crops", str(work / "crops"), "--out", str(work / "classifier"), "--arch", sizes["arch"],
                 "--no-pretrained", "--stage1-epochs", "1", "--stage1-lr", "1e-3", "--stage2-epochs", "1",
                 "--stage2-lr", "1e-5:1e-4", "--presize", str(sizes["presize"]), "--size", str(sizes["size"]),
-                "--lr-find-iters", "2", "--bs", str(sizes["bs"]), "--precision", precision])
+                "--lr-find-iters", "2", "--batch-size", str(sizes["bs"]), "--precision", precision])
     total = time.perf_counter() - start
     return {"device": torch.cuda.get_device_name(0) if gpu else "cpu", "precision": precision, "arch": sizes["arch"],
             "size": sizes["size"], "seconds_two_epochs_with_lr_find": total,
@@ -74,7 +74,8 @@ def main(argv=None):
                        "python gpu_check.py --json gpu_check.json --benchmarks-md")
     p.add_argument("--json", required=True, help="write the figures here")
     p.add_argument("--tiny", action="store_true", help="small sizes (a CPU test of the script itself)")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], help="default: the best the device has")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="auto",
+                   help="compute precision of both parts; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
     p.add_argument("--benchmarks-md", action="store_true", help="also add the figures to BENCHMARKS.md")
     p.add_argument("--part", choices=list(PARTS), help=argparse.SUPPRESS)      # the child processes
     p.add_argument("--work", help=argparse.SUPPRESS)
@@ -95,7 +96,7 @@ def main(argv=None):
             out = work / f"{part}.json"
             cmd = [sys.executable, "-u", str(Path(__file__).resolve()), "--part", part, "--work", str(work),
                    "--json", str(out)] + (["--tiny"] if args.tiny else []) + \
-                  (["--precision", args.precision] if args.precision else [])
+                  ["--precision", args.precision]
             proc = subprocess.run(cmd, cwd=REPO)
             if proc.returncode:
                 print(f"error: the {part} part failed (exit {proc.returncode}); its output is above", file=sys.stderr)

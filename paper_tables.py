@@ -23,7 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 import kitti
-from kitti.cli import command_parser
+from kitti.cli import command_parser, out_folder
 from kitti.eval import format_class_recall
 from kitti.io import write_text_atomic
 from voxelnet_keras.runio import read_csv
@@ -158,7 +158,7 @@ def main(argv=None):
     p.add_argument("--classifier-run", required=True, help="a resnet_fastai.train --out folder")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", required=True, help="ImageSets name or a file of frame ids (paper: val)")
-    p.add_argument("--out", required=True, help="folder for tables.md, tables.json and the cached predictions")
+    p.add_argument("--out", type=out_folder, required=True, help="folder for tables.md, tables.json and the cached predictions")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                    help="where the classifier runs: auto picks CUDA when torch sees a GPU")
     p.add_argument("--partial", action="store_true", help="tabulate runs that have not finished, marked as such")

@@ -4,8 +4,16 @@ import argparse
 import sys
 
 
-class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    pass
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Each option's default after its help, once: not where the help already says it, nor for a
+    required option, a flag, or an option without one."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if (action.required or action.default is None or action.default is False or action.default == argparse.SUPPRESS
+                or "default" in text or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)"
 
 
 class CommandParser(argparse.ArgumentParser):
@@ -42,3 +50,30 @@ def take_shard(ids, which):
     """The frames of shard (I, N): ids[I::N], so N processes cover the split once between them."""
     i, n = which
     return list(ids)[i::n]
+
+
+def _number(kind, low, high, what):
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+        if not (low is None or value >= low) or not (high is None or value <= high):
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {what}")
+        return value
+    parse.__name__ = what         # argparse names the type in its messages
+    return parse
+
+
+positive_int = _number(int, 1, None, "at least 1")                  # epochs, batch sizes, repeats, frames
+count = _number(int, 0, None, "0 or more")                          # counts where 0 means none or off
+probability = _number(float, 0.0, 1.0, "in [0, 1]")               # score thresholds
+positive_float = _number(float, 0.0, None, "a positive number")   # darkness gamma
+
+
+def out_folder(text):
+    """argparse type of an --out folder: a path that is not an existing file."""
+    from pathlib import Path
+    if Path(text).exists() and not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file; --out names a folder (new or existing)")
+    return text

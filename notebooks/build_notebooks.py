@@ -11,8 +11,9 @@ REPO_URL = "https://github.com/OWNER/lidar-camera-fusion"   # set to your fork, 
 BRANCH = "main"
 BADGES = re.compile(r"<!-- colab-badges -->.*?<!-- /colab-badges -->", re.S)
 
-SETUP = f'''# Colab set-up: clone, install what Colab lacks (never Colab's own TensorFlow and torch), mount Drive.
+SETUP = f'''# Colab set-up: clone (or update) at COMMIT, install what Colab lacks (never Colab's own TensorFlow and torch), mount Drive.
 REPO_URL = "{REPO_URL}"  # @param {{type:"string"}}
+COMMIT = "{BRANCH}"  # @param {{type:"string"}}
 import os, subprocess, sys
 IN_COLAB = "google.colab" in sys.modules
 if IN_COLAB:
@@ -24,6 +25,11 @@ if IN_COLAB:
     CLONE = os.environ.get("COLAB_CLONE", "/content/repo")
     if not os.path.isdir(CLONE) and subprocess.run(["git", "clone", "-q", REPO_URL, CLONE]).returncode:
         raise SystemExit(f"git could not clone {{REPO_URL}}: set REPO_URL to your fork's address (public, or with a token).")
+    # an existing clone (a rerun, or a VM kept from yesterday) moves to COMMIT too: a branch's newest, or one commit
+    if subprocess.run(["git", "-C", CLONE, "fetch", "-q", "origin", COMMIT]).returncode or \\
+            subprocess.run(["git", "-C", CLONE, "checkout", "-q", "--detach", "FETCH_HEAD"]).returncode:
+        raise SystemExit(f"git could not fetch {{COMMIT!r}} from {{REPO_URL}}: set COMMIT to a branch or commit of it.")
+    print("code at", subprocess.run(["git", "-C", CLONE, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip())
     os.chdir(CLONE)
 else:
     os.chdir(os.environ.get("REPO_ROOT", os.path.abspath("..")))
@@ -49,7 +55,30 @@ SPLIT_TRAIN, SPLIT_VAL = ("train", "val")
 os.makedirs(WORK, exist_ok=True)
 sh = lambda *args: colab.run(args)      # a step: output streams here; a failure stops with its last lines'''
 
+GPU = '''# Training wants a GPU runtime; set RUN_ON_CPU to go on without one (hours per epoch).
+RUN_ON_CPU = False  # @param {type:"boolean"}
+colab.check_gpu(run_on_cpu=RUN_ON_CPU or SMOKE)'''
+
 NOTEBOOKS = {
+    "00_demo.ipynb": [
+        "# 0. The demo\nNo KITTI and no weights: `fusion.py --demo` writes synthetic KITTI, trains a small VoxelNet and a ResNet-18 on it (13-15 minutes the first time on a 2-core CPU; a GPU runtime is not needed), caches them on Drive and fuses frame 000123. Later runs take seconds.",
+        SETUP, PARAMS,
+        '''CACHE = os.path.join(WORK, "demo")     # on Drive: the trained demo survives the VM
+if SMOKE:   # the smoke test's own small runs (notebooks 01-03) stand in for the demo's 15-minute training
+    import json, demo, kitti
+    frame = kitti.Dataset(DATA_ROOT).ids(SPLIT_VAL)[0]
+    os.makedirs(CACHE, exist_ok=True)
+    json.dump({"data_root": DATA_ROOT, "voxelnet": os.path.join(WORK, "voxelnet", "voxelnet.weights.h5"),
+               "classifier": os.path.join(WORK, "classifier", "classifier.pth"), "version": demo.DEMO_VERSION},
+              open(os.path.join(CACHE, "ready.json"), "w"))
+else:
+    frame = "000123"
+sh("fusion.py", "--demo", "--demo-cache", CACHE, "--frame", frame, "--out", os.path.join(WORK, "demo_out"),
+   *(["--score-threshold", 0.05] if SMOKE else []))
+from IPython.display import Image, display
+display(Image(os.path.join(WORK, "demo_out", f"{frame}.png")))
+display(Image(os.path.join(WORK, "demo_out", f"{frame}_bev.png")))''',
+    ],
     "01_prepare_data.ipynb": [
         "# 1. Prepare the data\nKITTI from Google Drive (or synthetic KITTI in smoke mode), a FOV check, the crops and class counts.",
         SETUP, PARAMS,
@@ -67,19 +96,19 @@ from IPython.display import Image, display
 display(Image(os.path.join(WORK, "crops", "class_counts.png")))''',
     ],
     "02_train_voxelnet.ipynb": [
-        "# 2. Train VoxelNet\nThe paper's schedule (SGD 0.01 for 30 epochs, 0.001 for 5, effective batch 16), in micro-batches of one frame: BatchNorm statistics and eq. 1.8's N_pos, N_neg are then per frame, as at inference. One frame at the paper grid fits every Colab GPU; if yours still runs out of memory, use `--precision fp16` (or bf16) rather than a smaller batch. Rerun the cell after a disconnect: it resumes.",
-        SETUP, PARAMS,
-        '''config, epochs, precision = ("small", 1, "fp32") if SMOKE else ("paper", 35, "auto")   # auto: bf16 or fp16 by GPU
+        "# 2. Train VoxelNet\nThe paper's schedule (SGD 0.01 for 30 epochs, 0.001 for 5, effective batch 16), in micro-batches of one frame: BatchNorm statistics and eq. 1.8's N_pos, N_neg are then per frame, as at inference. One frame at the paper grid fits every Colab GPU; if yours still runs out of memory, use `--precision fp16` (or bf16) rather than a smaller batch. Each epoch validates on 200 fixed val frames, the last one on all 3,769. Rerun the cell after a disconnect: it resumes.",
+        SETUP, PARAMS, GPU,
+        '''config, epochs = ("small", 1) if SMOKE else ("paper", 35)     # precision auto: bf16 or fp16 by GPU
 sh("-m", "voxelnet_keras.train", "--config", config, "--data-root", DATA_ROOT, "--split", SPLIT_TRAIN,
-   "--val-split", SPLIT_VAL, "--out", os.path.join(WORK, "voxelnet"), "--epochs", epochs, "--precision", precision,
-   *(["--batch-size", 2] if SMOKE else []))    # default: 16 micro-batches of one frame''',
+   "--val-split", SPLIT_VAL, "--val-frames", 2 if SMOKE else 200, "--out", os.path.join(WORK, "voxelnet"),
+   "--epochs", epochs, *(["--batch-size", 2] if SMOKE else []))   # default: 16 micro-batches of one frame''',
         '''from IPython.display import Image, display
 display(Image(os.path.join(WORK, "voxelnet", "loss.png")))''',
     ],
     "03_train_classifier.ipynb": [
         "# 3. Train the classifier\n`Resize(460)`, `aug_transforms(size=224)`, `lr_find`, `fit_one_cycle(60, 3e-3)` frozen, then `unfreeze` and `fit_one_cycle(100, slice(1e-6, 1e-5))`. Resumes after a disconnect.",
-        SETUP, PARAMS,
-        '''args = (["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", 1, "--stage2-epochs", 1, "--bs", 8,
+        SETUP, PARAMS, GPU,
+        '''args = (["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", 1, "--stage2-epochs", 1, "--batch-size", 8,
          "--presize", 48, "--size", 32, "--lr-find-iters", 5, "--workers", 0] if SMOKE else [])
 sh("-m", "resnet_fastai.train", "--crops", os.path.join(WORK, "crops"), "--out", os.path.join(WORK, "classifier"), *args)''',
         '''import json

@@ -131,3 +131,28 @@ def local_copy(source, target):
         shutil.copytree(source, target, dirs_exist_ok=True)
     stamp.touch()
     return target
+
+
+NO_GPU = ("This runtime has no GPU: choose Runtime > Change runtime type > GPU (T4 or better) and run the "
+          "notebook again, or set RUN_ON_CPU = True to train on the CPU anyway (hours per epoch).")
+
+
+def gpu_names():
+    """The GPUs `nvidia-smi -L` lists (none where it is missing or fails)."""
+    if not shutil.which("nvidia-smi"):
+        return []
+    proc = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True)
+    return [line for line in proc.stdout.splitlines() if line.startswith("GPU ")] if proc.returncode == 0 else []
+
+
+def check_gpu(run_on_cpu=False, gpus=None):
+    """A training notebook's first check: the GPU it will use, or the sentence saying how to get
+    one; without one it stops unless `run_on_cpu`."""
+    gpus = gpu_names() if gpus is None else gpus
+    if gpus:
+        print(f"GPU: {gpus[0]}")
+    elif run_on_cpu:
+        print("No GPU; RUN_ON_CPU is set: training on the CPU.")
+    else:
+        raise SystemExit(NO_GPU)
+    return bool(gpus)

@@ -11,20 +11,24 @@ from kitti.io import write_text_atomic
 
 
 def main(argv=None):
-    from kitti.cli import command_parser
+    from kitti.cli import command_parser, positive_int
     p = command_parser("python -m resnet_fastai.bench",
                        "Benchmark the classifier's forward pass: milliseconds per crop, written to --json.",
-                       "python -m resnet_fastai.bench --arch resnet101 --precision bf16 --json bench.json")
+                       "python -m resnet_fastai.bench --arch resnet101 --json bench.json")
     p.add_argument("--arch", default="resnet101", help="torchvision ResNet")
-    p.add_argument("--batch-size", type=int, default=16, help="crops per batch")
-    p.add_argument("--precision", choices=["fp32", "bf16"], default="bf16", help="compute precision")
-    p.add_argument("--batches", type=int, default=5, help="timed batches after a warm-up")
-    p.add_argument("--size", type=int, default=224, help="crop side in pixels")
+    p.add_argument("--batch-size", type=positive_int, default=16, help="crops per batch")
+    p.add_argument("--precision", choices=["fp32", "bf16", "auto"], default="auto",
+                   help="compute precision on the CPU; auto: bf16 where the CPU computes it natively (AMX, "
+                        "AVX-512 BF16), else fp32")
+    p.add_argument("--batches", type=positive_int, default=5, help="timed batches after a warm-up")
+    p.add_argument("--size", type=positive_int, default=224, help="crop side in pixels")
     p.add_argument("--json", required=True, help="write the figures here")
     args = p.parse_args(argv)
     import torch
     from fastai.vision.all import create_vision_model
-    from .inference import frozen_graph
+    from kitti.hardware import cpu_summary
+    from .inference import frozen_graph, resolve_precision
+    args.precision = resolve_precision(args.precision, "cpu")
     from .recipe import ARCHS
     model = create_vision_model(ARCHS[args.arch], 5, pretrained=False).eval().to(memory_format=torch.channels_last)
     x = torch.randn(args.batch_size, 3, args.size, args.size).contiguous(memory_format=torch.channels_last)
@@ -43,7 +47,7 @@ def main(argv=None):
     eager = ms_per_image(model)
     frozen = ms_per_image(frozen_graph(model, args.batch_size, args.size, dtype))
     # what Classifier runs on a CPU: the frozen oneDNN graph
-    result = {"command": "resnet_fastai.bench", "arch": args.arch, "batch_size": args.batch_size, "memory": "channels_last",
+    result = {"command": "resnet_fastai.bench", "cpu": cpu_summary(), "arch": args.arch, "batch_size": args.batch_size, "memory": "channels_last",
               "precision": args.precision, "ms_per_image": frozen, "eager_ms_per_image": eager,
               "threads": torch.get_num_threads()}
     write_text_atomic(args.json, json.dumps(result, indent=2))

@@ -137,15 +137,15 @@ def make_crops(root, split, out, per_class=1000, seed=0, progress=True, boxes="l
 
 
 def main(argv=None):
-    from kitti.cli import command_parser
+    from kitti.cli import command_parser, out_folder, positive_int
     p = command_parser("python -m resnet_fastai.crops",
                        "Cut the labelled objects of the five classes out of image_2 into an ImageNet-style "
                        "folder, balanced to --per-class crops per class (paper: 1000), with Figs. 2.1 and 2.2.",
                        "python -m resnet_fastai.crops --data-root data/kitti --split train --out data/crops")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", default="train", help="ImageSets name or a file of frame ids")
-    p.add_argument("--out", required=True, help="crops folder to write (one subfolder per class)")
-    p.add_argument("--per-class", type=int, default=1000, help="crops kept per class")
+    p.add_argument("--out", type=out_folder, required=True, help="crops folder to write (one subfolder per class)")
+    p.add_argument("--per-class", type=positive_int, default=1000, help="crops kept per class")
     p.add_argument("--seed", type=int, default=0, help="seed of the balancing draw")
     p.add_argument("--boxes", choices=["labels", "projected"], default="labels",
                    help="labels: the labelled 2D boxes (the paper's); projected: the 3D labels projected, as the "

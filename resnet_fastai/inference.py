@@ -16,14 +16,15 @@ def pick_device(name="auto"):
 
 
 def resolve_precision(name, device):
-    """"auto": bf16 on a CUDA GPU that has it, fp16 on an older one, fp32 on a CPU (the VoxelNet
-    side's rule, voxelnet_keras.precision)."""
+    """"auto" (kitti.hardware's rule, as the VoxelNet side has it): bf16 on a CUDA GPU that has
+    it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively, else fp32."""
     import torch
+    from kitti.hardware import cpu_precision, gpu_precision
     if name != "auto":
         return name
     if device != "cuda":
-        return "fp32"
-    return "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+        return cpu_precision()
+    return gpu_precision(torch.cuda.is_bf16_supported())
 
 
 def frozen_graph(model, batch_size, size, dtype):

@@ -2,7 +2,7 @@
 
 python -m resnet_fastai.train --crops CROPS --out RUN [--arch resnet101] [--no-pretrained]
     [--stage1-epochs 60] [--stage1-lr 3e-3|auto] [--stage2-epochs 100] [--stage2-lr 1e-6:1e-5|auto]
-    [--bs 32] [--seed 42] [--precision fp32|bf16|fp16]
+    [--batch-size 32] [--seed 42] [--precision auto|fp32|bf16|fp16]
 
 On several GPUs (or machines): `torchrun --nproc_per_node N -m resnet_fastai.train ...` (or
 `accelerate launch -m resnet_fastai.train ...`): torch DDP through fastai (distributed.py).
@@ -13,7 +13,7 @@ import json
 import time
 from pathlib import Path
 
-from kitti.cli import command_parser, fail
+from kitti.cli import command_parser, count, fail, out_folder, positive_int
 from kitti.io import write_atomic, write_text_atomic
 from kitti.runs import prepare_run_dir
 
@@ -41,24 +41,25 @@ def parse_args(argv=None):
                        "(stage 2). Rerunning the same command with the same --out resumes after the last epoch.",
                        "python -m resnet_fastai.train --crops data/crops --out runs/classifier")
     p.add_argument("--crops", required=True, help="ImageNet-style folder: one subfolder per class")
-    p.add_argument("--out", required=True, help="run folder: weights, checkpoint, metrics, figures")
+    p.add_argument("--out", type=out_folder, required=True, help="run folder: weights, checkpoint, metrics, figures")
     p.add_argument("--arch", default="resnet101", choices=["resnet18", "resnet34", "resnet50", "resnet101"],
                    help="torchvision ResNet (paper: resnet101)")
     p.add_argument("--no-pretrained", action="store_true", help="random initialisation (no ImageNet download)")
     p.add_argument("--pretrained-weights", help="a local torchvision state dict of --arch to start from")
-    p.add_argument("--stage1-epochs", type=int, default=60, help="frozen stage (paper: 60)")
+    p.add_argument("--stage1-epochs", type=count, default=60, help="frozen stage (paper: 60)")
     p.add_argument("--stage1-lr", default=PAPER_STAGE1_LR, help="a rate, LOW:HIGH, or auto (lr_find's suggestion)")
-    p.add_argument("--stage2-epochs", type=int, default=100, help="unfrozen stage (paper: 100)")
+    p.add_argument("--stage2-epochs", type=count, default=100, help="unfrozen stage (paper: 100)")
     p.add_argument("--stage2-lr", default=PAPER_STAGE2_LR, help="a rate, LOW:HIGH (discriminative), or auto")
-    p.add_argument("--bs", type=int, default=32, help="batch size")
+    p.add_argument("--batch-size", type=positive_int, default=32, help="images per step")
     p.add_argument("--seed", type=int, default=42, help="seed of the split, the weights and the augmentation")
     p.add_argument("--reproducible", action="store_true",
                    help="deterministic cuDNN (fastai's set_seed(reproducible=True)); slower on a GPU")
-    p.add_argument("--workers", type=int, help="DataLoader worker processes (default: fastai's, one per CPU core)")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="fp32", help="mixed precision to train in")
-    p.add_argument("--presize", type=int, default=460, help="item resize (paper: 460)")
-    p.add_argument("--size", type=int, default=224, help="final crop after augmentation (paper: 224)")
-    p.add_argument("--lr-find-iters", type=int, default=100, help="mini-batches of each lr_find (fastai: 100)")
+    p.add_argument("--workers", type=count, help="DataLoader worker processes (default: fastai's, one per CPU core)")
+    p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="auto",
+                   help="mixed precision to train in; auto: bf16 on a GPU that has it, fp16 on an older one, bf16 on a CPU that computes it natively (AMX, AVX-512 BF16), else fp32")
+    p.add_argument("--presize", type=positive_int, default=460, help="item resize (paper: 460)")
+    p.add_argument("--size", type=positive_int, default=224, help="final crop after augmentation (paper: 224)")
+    p.add_argument("--lr-find-iters", type=positive_int, default=100, help="mini-batches of each lr_find (fastai: 100)")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with other settings")
     return p.parse_args(argv)
 
@@ -240,7 +241,9 @@ def main(argv=None):
         fail(f"--crops {crops} is not a folder of class subfolders "
                  "(make one with `python -m resnet_fastai.crops`)")
     from fastai.vision.all import set_seed
+    from .inference import pick_device, resolve_precision
     from .plots import plot_confusion
+    args.precision = resolve_precision(args.precision, pick_device("auto"))    # the run records what auto gave
     from .recipe import dataloaders
     out = Path(args.out)
     start_processes()                                  # torch.distributed, when launched on several
@@ -248,7 +251,7 @@ def main(argv=None):
         prepare_out(out, args)
     broadcast_from_rank0(None)                          # the others wait for the run folder
     set_seed(args.seed, reproducible=args.reproducible)
-    dls = dataloaders(crops, bs=args.bs, seed=args.seed, presize=args.presize, size=args.size, num_workers=args.workers)
+    dls = dataloaders(crops, bs=args.batch_size, seed=args.seed, presize=args.presize, size=args.size, num_workers=args.workers)
     learn = build_learner(args, dls)
     set_precision(learn, args.precision)
     checkpoint = EpochCheckpoint(out)

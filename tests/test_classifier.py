@@ -79,7 +79,7 @@ def trained_run(digits_folder, tmp_path_factory):
     out = tmp_path_factory.mktemp("resnet_run")
     cmd = [sys.executable, "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out", str(out),
            "--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "4", "--stage1-lr", "3e-3",
-           "--stage2-epochs", "1", "--stage2-lr", "1e-4:1e-3", "--bs", "32", "--presize", "48", "--size", "32",
+           "--stage2-epochs", "1", "--stage2-lr", "1e-4:1e-3", "--batch-size", "32", "--presize", "48", "--size", "32",
            "--lr-find-iters", "20", "--workers", "0"]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -168,7 +168,7 @@ def test_kill_9_then_resume_continues_the_one_cycle(digits_folder, tmp_path):
     out = tmp_path / "run"
     args = [sys.executable, "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out", str(out),
             "--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "4", "--stage1-lr", "3e-3",
-            "--stage2-epochs", "1", "--stage2-lr", "1e-4:1e-3", "--bs", "32", "--presize", "40", "--size", "32",
+            "--stage2-epochs", "1", "--stage2-lr", "1e-4:1e-3", "--batch-size", "32", "--presize", "40", "--size", "32",
             "--lr-find-iters", "5", "--workers", "0"]
     proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 600

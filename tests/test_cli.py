@@ -1,5 +1,6 @@
 """One convention for every command: --help names the command as it is run, shows defaults and
 ends with an example; a usage error is one line on stderr and exit status 2."""
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -32,6 +33,47 @@ def test_help_names_the_command_shows_defaults_and_an_example(prog):
     assert example.startswith(prog), example
 
 
+def option_helps(text):
+    """{option: its help text on one line} from a --help page."""
+    section = text.split("options:\n", 1)[1].split("\nexample:", 1)[0]
+    blocks, current = {}, None
+    for line in section.splitlines():
+        m = re.match(r"  (-\w, )?(--[\w-]+)", line)
+        if m:
+            current = m.group(2)
+            blocks[current] = line[m.end():]
+        elif current:
+            blocks[current] += " " + line.strip()
+    return {k: " ".join(v.split()) for k, v in blocks.items()}
+
+
+PRECISION_COMMANDS = {"python fusion.py", "python gpu_check.py", "python -m voxelnet_keras.train",
+                      "python -m voxelnet_keras.predict", "python -m voxelnet_keras.bench",
+                      "python -m resnet_fastai.train", "python -m resnet_fastai.bench"}
+
+
+@pytest.mark.parametrize("prog", list(COMMANDS))
+def test_one_flag_vocabulary_in_every_help(prog):
+    """--batch-size and --repeats everywhere; a default said once, never "None"; --precision
+    with auto as its default wherever a command has it."""
+    helps = option_helps(run([*COMMANDS[prog], "--help"]).stdout)
+    for option, text in helps.items():
+        assert "(default: None)" not in text and text.count("(default") <= 1, f"{option}: {text}"
+        assert not re.fullmatch(r"--(bs|batch|batchsize|repeat|n-repeats)", option), option
+    assert ("--precision" in helps) == (prog in PRECISION_COMMANDS)
+    if "--precision" in helps:
+        assert re.search(r"\(default: auto\)|auto in every built-in config", helps["--precision"]), helps["--precision"]
+        assert "natively" in helps["--precision"]          # the rule itself, in the help
+
+
+def test_the_demo_shows_its_frame_and_says_what_its_first_run_costs():
+    from fusion import DEMO_FRAME, parse_args
+    assert parse_args(["--demo"]).frame == DEMO_FRAME == "000123"
+    assert parse_args(["--demo", "--frame", "000007"]).frame == "000007"
+    helps = option_helps(run(["fusion.py", "--help"]).stdout)
+    assert "first run" in helps["--demo"] and "15 minutes" in helps["--demo"]
+
+
 @pytest.mark.parametrize("prog", list(COMMANDS))
 def test_a_usage_error_is_one_line_and_exit_2(prog):
     proc = run([*COMMANDS[prog], "--no-such-option"])
@@ -58,6 +100,13 @@ def bad(tmp_path_factory):
     root = tmp_path_factory.mktemp("bad")
     (root / "ghost.txt").write_text("999999\n")
     (root / "typo.json").write_text('{"base": "small", "train": {"lr_drop": 3}}')
+    (root / "ten.json").write_text('{"base": "small", "train": {"epochs": "ten"}}')
+    (root / "threshold.json").write_text('{"base": "small", "inference": {"score_threshold": "0.9"}}')
+    (root / "high.json").write_text('{"base": "small", "inference": {"score_threshold": 9.5}}')
+    (root / "loss.json").write_text('{"base": "small", "loss": {"classification": "focall"}}')
+    (root / "whole.json").write_text('{"name": "whole", "train": {"batch_size": [2]}}')
+    (root / "broken.json").write_text('{"base": "small", ')
+    (root / "afile").write_text("not a folder\n")
     (root / "crops").mkdir()
     return root
 
@@ -118,6 +167,48 @@ USER_ERRORS = [
     ("paper tables: no runs", ["paper_tables.py", "--voxelnet-run", "{bad}/v", "--classifier-run", "{bad}/c",
                                "--data-root", "{sample}", "--split", "sample", "--out", "{out}"], "finished training run"),
 ]
+TRAIN = ["-m", "voxelnet_keras.train", "--data-root", "{sample}", "--split", "sample", "--out", "{out}"]
+BAD_VALUES = [   # values of the wrong kind or outside their range, refused before anything is written
+    ("train: epochs 'ten' in a config", TRAIN + ["--config", "{bad}/ten.json"], "'train.epochs' is 'ten'; expected a number"),
+    ("train: a string threshold in a config", TRAIN + ["--config", "{bad}/threshold.json"],
+     "'inference.score_threshold' is '0.9'; expected a number"),
+    ("train: a threshold above 1 in a config", TRAIN + ["--config", "{bad}/high.json"],
+     "'inference.score_threshold' is 9.5; must be in [0, 1]"),
+    ("train: a loss the code does not have", TRAIN + ["--config", "{bad}/loss.json"], "one of eq_1_8, focal"),
+    ("train: a whole config with a list for a number", TRAIN + ["--config", "{bad}/whole.json"], "'train.batch_size' is [2]"),
+    ("train: a config that is not JSON", TRAIN + ["--config", "{bad}/broken.json"], "not JSON"),
+    ("train: --epochs -3", TRAIN + ["--epochs", "-3"], "'-3': must be at least 1"),
+    ("train: --batch-size 0", TRAIN + ["--batch-size", "0"], "'0': must be at least 1"),
+    ("train: --epochs ten", TRAIN + ["--epochs", "ten"], "'ten' is not an integer"),
+    ("train: --out a file", ["-m", "voxelnet_keras.train", "--data-root", "{sample}", "--out", "{bad}/afile"], "is a file"),
+    ("predict: --score-threshold 2", ["-m", "voxelnet_keras.predict", "--weights", "{bad}/w.weights.h5", "--data-root",
+                                      "{sample}", "--split", "sample", "--out", "{out}", "--score-threshold", "2"],
+     "must be in [0, 1]"),
+    ("predict: --out a file", ["-m", "voxelnet_keras.predict", "--weights", "{bad}/w.weights.h5", "--data-root",
+                               "{sample}", "--split", "sample", "--out", "{bad}/afile"], "is a file"),
+    ("bench: --repeats 0", ["-m", "voxelnet_keras.bench", "--data-root", "{sample}", "--repeats", "0", "--json",
+                            "{out}/b.json"], "must be at least 1"),
+    ("synth: --frames 0", ["-m", "kitti.synth", "--out", "{out}", "--frames", "0"], "must be at least 1"),
+    ("synth: --out a file", ["-m", "kitti.synth", "--out", "{bad}/afile", "--frames", "2"], "is a file"),
+    ("synth: --test-frames all", ["-m", "kitti.synth", "--out", "{out}", "--frames", "4", "--test-frames", "4"],
+     "must be under --frames 4"),
+    ("fusion: --repeats 0", ["fusion.py", "--frame", "000001", "--repeats", "0", "--out", "{out}"], "must be at least 1"),
+    ("fusion: --darken -1", ["fusion.py", "--frame", "000001", "--darken", "-1", "--out", "{out}"], "positive number"),
+    ("fusion: --out a file", ["fusion.py", "--frame", "000001", "--out", "{bad}/afile"], "is a file"),
+    ("crops: --per-class 0", ["-m", "resnet_fastai.crops", "--data-root", "{sample}", "--out", "{out}",
+                              "--per-class", "0"], "must be at least 1"),
+    ("crops: --out a file", ["-m", "resnet_fastai.crops", "--data-root", "{sample}", "--out", "{bad}/afile"], "is a file"),
+    ("classifier: --batch-size 0", ["-m", "resnet_fastai.train", "--crops", "{bad}/crops", "--out", "{out}",
+                                    "--batch-size", "0"], "must be at least 1"),
+    ("classifier: --stage1-epochs -1", ["-m", "resnet_fastai.train", "--crops", "{bad}/crops", "--out", "{out}",
+                                        "--stage1-epochs", "-1"], "must be 0 or more"),
+    ("classifier: --out a file", ["-m", "resnet_fastai.train", "--crops", "{bad}/crops", "--out", "{bad}/afile"], "is a file"),
+    ("classifier bench: --batch-size 0", ["-m", "resnet_fastai.bench", "--batch-size", "0", "--json", "{out}/b.json"],
+     "must be at least 1"),
+    ("paper tables: --out a file", ["paper_tables.py", "--voxelnet-run", "{bad}/v", "--classifier-run", "{bad}/c",
+                                    "--data-root", "{sample}", "--split", "sample", "--out", "{bad}/afile"], "is a file"),
+]
+USER_ERRORS += BAD_VALUES
 
 
 @pytest.mark.parametrize("case, args, needle", USER_ERRORS, ids=[c[0] for c in USER_ERRORS])

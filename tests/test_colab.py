@@ -124,3 +124,28 @@ def test_local_copy_happens_once(tmp_path):
     assert not (target / "training" / "calib" / "000001.txt").exists()
     with pytest.raises(FileNotFoundError, match="neither training"):
         colab.local_copy(tmp_path / "empty", tmp_path / "other")
+
+
+def test_an_existing_clone_moves_to_the_commit_asked_for(tmp_path):
+    """A rerun (or a VM kept from an earlier day) finds the clone there: the cell brings it to COMMIT."""
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    older = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD~1"], capture_output=True, text=True).stdout.strip()
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
+    subprocess.run(["git", "-C", str(clone), "checkout", "-q", older], check=True)
+    cell = setup_cell(str(REPO)).replace(f'COMMIT = "{build_notebooks.BRANCH}"', f'COMMIT = "{head}"')
+    proc, _ = run_cell(cell, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    moved = subprocess.run(["git", "-C", str(clone), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    assert moved == head and f"code at {head[:7]}" in proc.stdout
+    proc, _ = run_cell(cell.replace(f'COMMIT = "{head}"', 'COMMIT = "no-such-branch"'), tmp_path)
+    assert proc.returncode == 1 and "could not fetch 'no-such-branch'" in proc.stderr
+
+
+def test_a_training_notebook_without_a_gpu_says_how_to_get_one(capsys):
+    with pytest.raises(SystemExit) as stop:
+        colab.check_gpu(run_on_cpu=False, gpus=[])
+    assert str(stop.value) == colab.NO_GPU and "Runtime > Change runtime type > GPU" in colab.NO_GPU
+    assert colab.check_gpu(run_on_cpu=True, gpus=[]) is False          # the user insists: it goes on
+    assert colab.check_gpu(gpus=["GPU 0: Tesla T4 (UUID: GPU-1)"]) is True
+    assert "GPU: GPU 0: Tesla T4" in capsys.readouterr().out

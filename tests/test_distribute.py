@@ -109,7 +109,7 @@ def test_classifier_ddp_on_two_processes(digits_folder, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
                            "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out", str(out), "--arch",
                            "resnet18", "--no-pretrained", "--stage1-epochs", "2", "--stage2-epochs", "1",
-                           "--stage2-lr", "1e-4:1e-3", "--bs", str(bs), "--presize", "40", "--size", "32",
+                           "--stage2-lr", "1e-4:1e-3", "--batch-size", str(bs), "--presize", "40", "--size", "32",
                            "--lr-find-iters", "5", "--workers", "0"],
                           cwd=REPO, capture_output=True, text=True, timeout=900,
                           env=dict(os.environ, OMP_NUM_THREADS="1"))

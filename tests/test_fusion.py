@@ -85,7 +85,7 @@ def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sampl
     report = (REPO / "BENCHMARKS.md").read_bytes() if (REPO / "BENCHMARKS.md").is_file() else None
     proc = fusion_cli("--frame", "000001", "--data-root", sample_root, "--voxelnet-weights",
                       small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier / "classifier.pth",
-                      "--out", tmp_path, "--score-threshold", "0.05", "--repeat", "2", "--timing-json",
+                      "--out", tmp_path, "--score-threshold", "0.05", "--repeats", "2", "--timing-json",
                       tmp_path / "timing.json", "--device", "cpu", "--precision", "auto")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "frame 000001" in proc.stdout and "ms:" in proc.stdout
@@ -194,7 +194,7 @@ def test_paper_tables_refuse_an_unfinished_run(small_run, sample_classifier, sam
 # of 000001 (not moderate) in the 20% validation split; the default seed would hold out the
 # moderate car of 000003, which a classifier "trained on those frames" should have seen.
 FITTED_CLASSIFIER = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "40", "--stage1-lr", "3e-3",
-                     "--stage2-epochs", "5", "--bs", "4", "--presize", "64", "--size", "48", "--lr-find-iters", "10",
+                     "--stage2-epochs", "5", "--batch-size", "4", "--presize", "64", "--size", "48", "--lr-find-iters", "10",
                      "--seed", "10", "--workers", "0"]
 
 

@@ -94,3 +94,4 @@ def test_observation_angle_matches_labels(sample):
         objects = labelled(sample, frame)
         alpha = kitti.observation_angle(np.array([o.box3d for o in objects]))
         np.testing.assert_allclose(alpha, [o.alpha for o in objects], atol=0.02)
+

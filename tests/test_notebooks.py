@@ -6,6 +6,8 @@ from nbclient import NotebookClient
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
+# in smoke mode the demo notebook fuses with the small runs the other notebooks make, so it runs last
+SMOKE_ORDER = NOTEBOOKS[1:] + NOTEBOOKS[:1]
 
 
 def test_notebooks_are_built_from_their_source():
@@ -27,7 +29,9 @@ def test_every_notebook_runs_in_smoke_mode(tmp_path, monkeypatch):
     monkeypatch.setenv("SMOKE", "1")
     monkeypatch.setenv("NOTEBOOK_WORK", str(tmp_path))
     monkeypatch.setenv("REPO_ROOT", str(REPO))
-    for path in NOTEBOOKS:
+    assert SMOKE_ORDER[-1].name == "00_demo.ipynb"
+    for path in SMOKE_ORDER:
         nb = nbformat.read(path, as_version=4)
         NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(REPO / "notebooks")}}).execute()
     assert (tmp_path / "tables" / "tables.md").is_file()
+    assert len(list((tmp_path / "demo_out").glob("*.png"))) == 2          # the demo's two pictures

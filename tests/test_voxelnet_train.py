@@ -105,21 +105,20 @@ def test_bf16_training_step_at_paper_grid(sample_root, one_frame_split, tmp_path
     assert json.loads((tmp_path / "run" / "run.json").read_text())["precision"] == "bf16"   # over the config's fp32
 
 
-def test_a_run_trains_in_its_configs_precision(sample_root, one_frame_split, tmp_path):
-    """Without --precision a run takes the config's train.precision (the `demo` config's bf16)."""
-    config = tmp_path / "bf16.json"
-    config.write_text(json.dumps({"base": "small", "name": "small_bf16", "train": {"precision": "bf16"}}))
-    proc = run("voxelnet_keras.train", "--config", str(config), "--data-root", str(sample_root), "--split",
-               str(one_frame_split), "--out", str(tmp_path / "run"), "--epochs", "1", "--batch-size", "1",
-               "--no-augment")
+def test_a_run_without_precision_records_what_the_rule_gives_here(sample_root, one_frame_split, tmp_path):
+    """`train --config demo` without --precision: the config's `auto`, resolved by the CPU rule
+    (kitti.hardware) and recorded as resolved."""
+    from kitti.hardware import cpu_precision
+    proc = run("voxelnet_keras.train", "--config", "demo", "--data-root", str(sample_root), "--split",
+               str(one_frame_split), "--out", str(tmp_path / "run"), "--epochs", "1", "--no-augment")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert json.loads((tmp_path / "run" / "run.json").read_text())["precision"] == "bf16"
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["precision"] == cpu_precision()
 
 
 def test_a_precision_the_config_cannot_have_is_named():
     from voxelnet_keras.config import load_config, training_precision
     config = load_config("small")
-    assert training_precision(config) == "fp32" and training_precision(config, "fp16") == "fp16"
+    assert training_precision(config) == "auto" and training_precision(config, "fp16") == "fp16"
     config["train"]["precision"] = "bf61"
     with pytest.raises(ValueError, match="config 'small': train.precision 'bf61' is not one of fp32, bf16, fp16, auto"):
         training_precision(config)
@@ -298,6 +297,20 @@ def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights
     resuming = [line for line in longer.stdout.splitlines() if line.startswith("resuming")]
     assert len(resuming) == 1 and resuming[0].endswith("after epoch 2"), longer.stdout[:500]
     assert [int(r["epoch"]) for r in history(tmp_path / "killed")] == [1, 2, 3]
+
+
+@pytest.mark.parametrize("split, first", [("train", "000000"), ("val", "000001"), ("test", "000000")])
+def test_predict_on_a_root_without_imagesets_takes_the_standard_split(small_run, unzipped_root, tmp_path, split, first):
+    """KITTI's zips carry no ImageSets/: the shipped standard splits are used, said in one line;
+    `test` reads testing/ (training/ would refuse KITTI's test ids). --shard 0/N of a split of N
+    frames predicts its first frame alone."""
+    n = {"train": 3712, "val": 3769, "test": 7518}[split]
+    proc = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
+               "--data-root", str(unzipped_root), "--split", split, "--shard", f"0/{n}", "--out", str(tmp_path / "r"))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert [p.name for p in (tmp_path / "r").iterdir()] == [f"{first}.txt"]
+    notes = [line for line in proc.stderr.splitlines() if "has no ImageSets/" in line]
+    assert len(notes) == 1 and f"split '{split}' is the standard one" in notes[0]
 
 
 def test_predict_shards_fill_one_folder_as_one_process_does(small_run, sample_root, tmp_path):

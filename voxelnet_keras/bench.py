@@ -1,7 +1,7 @@
 """Benchmark VoxelNet: per-stage milliseconds and GFLOP per frame, a training step, the input
 pipeline on one core, peak memory. Medians over frames after a warm-up pass over all of them.
 
-python -m voxelnet_keras.bench --config paper --data-root R --split S --precision fp32|bf16 --json OUT
+python -m voxelnet_keras.bench --config paper --data-root R --split S [--precision auto|fp32|bf16] --json OUT
 """
 import json
 import os
@@ -209,24 +209,28 @@ def pipeline_one_core(config_name, root, split, frames):
 
 
 def main(argv=None):
-    from kitti.cli import command_parser, fail
+    from kitti.cli import command_parser, fail, positive_int
+    from kitti.hardware import cpu_summary
+    from .config import PRECISIONS
     p = command_parser("python -m voxelnet_keras.bench",
                        "Benchmark VoxelNet: milliseconds and GFLOP per stage, a training step and the input "
                        "pipeline, written to --json (and BENCHMARKS.md).",
                        "python -m voxelnet_keras.bench --config paper --data-root ../shared/kitti_sample "
-                       "--split sample --precision bf16 --json bench.json")
+                       "--split sample --json bench.json")
     p.add_argument("--config", default="paper", help="config name or JSON file")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", default="sample", help="ImageSets name or a file of frame ids")
-    p.add_argument("--precision", choices=["fp32", "bf16", "fp16"], default="bf16", help="compute precision")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto", help="compute precision; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
     p.add_argument("--middle", choices=["dense", "sparse"], help="middle layers (default: the config's)")
     p.add_argument("--weights", help="trained weights (default: a freshly initialised model; the cost is the same)")
-    p.add_argument("--repeats", type=int, default=2, help="runs of each frame")
+    p.add_argument("--repeats", type=positive_int, default=2, help="runs of each frame")
     p.add_argument("--no-train-step", action="store_true", help="skip timing a training step")
     p.add_argument("--json", required=True, help="write the figures here")
     args = p.parse_args(argv)
     from .config import grid_shape, load_config
+    from .precision import resolve_precision
     config = load_config(args.config)
+    args.precision = resolve_precision(args.precision)
     if args.middle:
         config["middle"] = args.middle
     try:
@@ -242,7 +246,7 @@ def main(argv=None):
     gflop = gflop_per_stage(config, real, voxels, columns, middle)
     peak = matmul_peak_tflops(args.precision)
     floor_ms = gflop["total"] / peak
-    result = {"command": "voxelnet_keras.bench", "config": args.config, "precision": args.precision,
+    result = {"command": "voxelnet_keras.bench", "cpu": cpu_summary(), "config": args.config, "precision": args.precision,
               "middle": middle, "frames": len(ids), "repeats": args.repeats, "ms": ms,
               "gflop": gflop, "matmul_peak_tflops": peak, "floor_ms": floor_ms,
               "ratio_to_floor": ms["total"] / floor_ms,

@@ -6,17 +6,32 @@ from pathlib import Path
 import numpy as np
 
 CONFIG_DIR = Path(__file__).parent / "configs"
+ROOT_CONFIG = CONFIG_DIR / "paper.json"      # every config is paper.json with some values changed
+
+
+def _kind(value):
+    """What a config value must stay when another config overrides it: a number (int or float),
+    a flag, a string, a list or a section."""
+    if isinstance(value, bool):
+        return "true or false"
+    if isinstance(value, (int, float)):
+        return "a number"
+    return {str: "a string", list: "a list", dict: "a section ({...})"}.get(type(value), type(value).__name__)
 
 
 def _merge(base, override, where, prefix=""):
     """`override` on top of `base`; a key the base does not have is a mistake (a misspelt key
-    would otherwise be ignored), named with the nearest valid one."""
+    would otherwise be ignored), named with the nearest valid one, and so is a value of another
+    kind than the base's (null in the base takes any)."""
     merged = dict(base)
     for key, value in override.items():
         if key not in base:
             near = difflib.get_close_matches(key, list(base), n=1)
             hint = f"; did you mean '{prefix}{near[0]}'?" if near else f"; valid here: {', '.join(base)}"
             raise ValueError(f"{where}: unknown config key '{prefix}{key}'{hint}")
+        if base[key] is not None and value is not None and _kind(value) != _kind(base[key]):
+            raise ValueError(f"{where}: config key '{prefix}{key}' is {value!r}; expected {_kind(base[key])} "
+                             f"(as in {base[key]!r})")
         nested = isinstance(value, dict) and isinstance(base[key], dict)
         merged[key] = _merge(base[key], value, where, f"{prefix}{key}.") if nested else value
     return merged
@@ -30,10 +45,48 @@ def load_config(name_or_path):
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.json")))
         raise FileNotFoundError(f"no VoxelNet config {name_or_path!r} (built-in: {known}; or a path to a .json)")
-    config = json.loads(path.read_text())
+    try:
+        config = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not JSON ({err})") from None
     if "base" in config:
         config = _merge(load_config(config.pop("base")), config, path)
+    elif path != ROOT_CONFIG:
+        _merge(load_config(ROOT_CONFIG), config, path)      # a whole config (a run's): its keys and kinds checked
+    check_ranges(config, path)
     return config
+
+
+# (low, high) of the values that have a range; None: unbounded on that side
+RANGES = {("train", "epochs"): (1, None), ("train", "batch_size"): (1, None), ("train", "learning_rate"): (0, None),
+          ("train", "learning_rate_after_drop"): (0, None), ("train", "lr_drop_epoch"): (0, None),
+          ("train", "clipnorm"): (0, None), ("train", "weight_decay"): (0, None), ("train", "momentum"): (0, 1),
+          ("inference", "score_threshold"): (0, 1), ("inference", "nms_iou"): (0, 1), ("inference", "merge_iou"): (0, 1),
+          ("inference", "max_detections"): (1, None), ("inference", "pre_nms_top_k"): (1, None),
+          ("targets", "positive_iou"): (0, 1), ("targets", "negative_iou"): (0, 1), ("max_points_per_voxel",): (1, None),
+          ("loss", "focal_alpha"): (0, 1), ("loss", "focal_gamma"): (0, None), ("augment", "flip_probability"): (0, 1)}
+CHOICES = {("loss", "classification"): ("eq_1_8", "focal"), ("train", "optimizer"): ("sgd", "adam", "adamw"),
+           ("inference", "batchnorm"): ("frame", "moving"), ("middle",): ("dense", "sparse")}
+
+
+def check_ranges(config, where):
+    """Every value with a range (RANGES) inside it, every value with choices (CHOICES) one of them."""
+    def value(keys):
+        section = config
+        for key in keys:
+            if not isinstance(section, dict) or key not in section:
+                return None
+            section = section[key]
+        return section
+    for keys, (low, high) in RANGES.items():
+        v = value(keys)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and (v < low or (high is not None and v > high)):
+            span = f"at least {low}" if high is None else f"in [{low}, {high}]"
+            raise ValueError(f"{where}: config key '{'.'.join(keys)}' is {v}; must be {span}")
+    for keys, options in CHOICES.items():
+        v = value(keys)
+        if v is not None and v not in options:
+            raise ValueError(f"{where}: config key '{'.'.join(keys)}' is {v!r}; one of {', '.join(options)}")
 
 
 DTYPE_POLICIES = {"fp32": "float32", "bf16": "mixed_bfloat16", "fp16": "mixed_float16"}   # Keras policy names

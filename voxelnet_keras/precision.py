@@ -2,19 +2,21 @@
 from .backend import tf
 import keras
 
+from kitti.hardware import cpu_precision, gpu_precision
 from .config import DTYPE_POLICIES
 
 
 def resolve_precision(name):
-    """"auto": bf16 on a GPU that has it (compute capability 8.0 and up), fp16 with loss scaling
-    on older GPUs (T4, V100), fp32 on a CPU."""
+    """"auto" (kitti.hardware's rule): bf16 on a GPU that has it (compute capability 8.0 and up),
+    fp16 with loss scaling on older GPUs (T4, V100); on a CPU bf16 where it computes bf16
+    natively (AMX, AVX-512 BF16), else fp32."""
     if name != "auto":
         return name
     gpus = tf.config.list_physical_devices("GPU")
     if not gpus:
-        return "fp32"
+        return cpu_precision()
     capability = tf.config.experimental.get_device_details(gpus[0]).get("compute_capability") or (0, 0)
-    return "bf16" if tuple(capability) >= (8, 0) else "fp16"
+    return gpu_precision(tuple(capability) >= (8, 0))
 
 
 def set_precision(name):

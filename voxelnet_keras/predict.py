@@ -83,7 +83,7 @@ class Detector:
 
 
 def main(argv=None):
-    from kitti.cli import command_parser, fail, shard, take_shard
+    from kitti.cli import command_parser, fail, out_folder, probability, shard, take_shard
     from .config import PRECISIONS
     p = command_parser("python -m voxelnet_keras.predict",
                        "Run a trained VoxelNet over a split and write one KITTI result file per frame "
@@ -94,19 +94,18 @@ def main(argv=None):
     p.add_argument("--config", help="config name or JSON (default: config.json beside the weights, else paper)")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", required=True, help="ImageSets name or a file of frame ids")
-    p.add_argument("--out", required=True, help="folder for the <id>.txt result files")
-    p.add_argument("--score-threshold", type=float, help="default: the config's inference.score_threshold")
+    p.add_argument("--out", type=out_folder, required=True, help="folder for the <id>.txt result files")
+    p.add_argument("--score-threshold", type=probability, help="default: the config's inference.score_threshold")
     p.add_argument("--shard", type=shard, default=(0, 1), metavar="I/N",
                    help="predict only every N-th frame from the I-th: N processes fill one --out between them")
-    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
-                   help="auto: bf16 on GPUs that have it, fp16 on older ones, fp32 on a CPU")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto", help="compute precision; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
     args = p.parse_args(argv)
     import kitti
     from .config import load_config
     try:
         beside = Path(args.weights).with_name("config.json")
         config = load_config(args.config or (str(beside) if beside.is_file() else "paper"))
-        data = kitti.Dataset(args.data_root)
+        data = kitti.Dataset.for_split(args.data_root, args.split)
         ids = take_shard(data.ids(args.split), args.shard)
         detector = Detector(config, args.weights, args.precision)
     except (FileNotFoundError, ValueError) as err:
@@ -132,7 +131,7 @@ def main(argv=None):
     print("median ms per frame (first frame excluded): " + ", ".join(
         f"{s} {1000 * np.median(v[skip:]):.1f}" for s, v in totals.items()) +
         f", total {1000 * np.median(np.sum([v[skip:] for v in totals.values()], 0)):.1f}")
-    print(f"wrote {len(ids)} result files to {out}")
+    print(f"wrote {len(ids)} result files to {out} (precision {detector.precision})")
 
 
 if __name__ == "__main__":

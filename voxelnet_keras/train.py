@@ -2,7 +2,7 @@
 
 python -m voxelnet_keras.train --config paper --data-root R --split train [--val-split val]
     --out RUN [--epochs N] [--batch-size B] [--accum-steps A] [--no-augment]
-    [--precision fp32|bf16|fp16] [--seed S] [--checkpoint-every N] [--strategy default|mirrored|multiworker]
+    [--precision auto|fp32|bf16|fp16] [--seed S] [--checkpoint-every N] [--strategy default|mirrored|multiworker]
 
 Rerunning the same command with the same --out resumes from the last checkpoint: the end of an
 epoch, or a step checkpoint inside one (the epoch's seeded order then skips the steps done).
@@ -15,9 +15,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
-from kitti.cli import command_parser, fail
+from kitti.cli import command_parser, count, fail, out_folder, positive_int
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 from .config import PRECISIONS, check_batchnorm, load_config, training_precision
@@ -35,32 +37,36 @@ def parse_args(argv=None):
         "5/35 of the run, effective batch 16) unless the config says otherwise. Rerunning the same "
         "command with the same --out resumes from its last checkpoint.",
         "python -m voxelnet_keras.train --config paper --data-root data/kitti --split train --val-split val "
-        "--out runs/voxelnet --precision auto")
+        "--out runs/voxelnet")
     p.add_argument("--config", default="paper", help="built-in config name (paper, small, demo, demo_fit) or a JSON file")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", default="train", help="ImageSets name or a file of frame ids to train on")
     p.add_argument("--val-split", help="frames to validate on after each epoch (losses, scores, boxes per frame, "
                                        "and moderate BEV AP R11 of the paper protocol)")
-    p.add_argument("--val-every", type=int, default=1, help="validate after every N-th epoch (and the last)")
-    p.add_argument("--out", required=True, help="run folder: weights, checkpoints, history, figures")
-    p.add_argument("--epochs", type=int, help="epochs (default: the config's, 35 for the paper)")
-    p.add_argument("--batch-size", type=int, help="effective batch: frames per SGD step (default: the config's, 16)")
-    p.add_argument("--accum-steps", type=int, help="micro-batches accumulated per SGD step (default: the batch size, "
+    p.add_argument("--val-every", type=positive_int, default=1, help="validate after every N-th epoch (and the last)")
+    p.add_argument("--val-frames", type=count, default=0, metavar="N",
+                   help="validate each epoch on N val frames, evenly spaced through the split (the same ones each "
+                        "time), and on the whole split after the last epoch; 0: the whole split every time")
+    p.add_argument("--out", type=out_folder, required=True, help="run folder: weights, checkpoints, history, figures")
+    p.add_argument("--epochs", type=positive_int, help="epochs (default: the config's, 35 for the paper)")
+    p.add_argument("--batch-size", type=positive_int, help="effective batch: frames per SGD step (default: the config's, 16)")
+    p.add_argument("--accum-steps", type=positive_int, help="micro-batches accumulated per SGD step (default: the batch size, "
                                                    "i.e. micro-batches of one frame)")
-    p.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
+    p.add_argument("--checkpoint-every", type=count, default=0, metavar="N",
                    help="also checkpoint every N optimizer steps inside an epoch (0: every 15 minutes of "
                         "training); rerunning the command resumes from the last one, mid-epoch")
     p.add_argument("--no-augment", action="store_true", help="train without the paper's data augmentation")
     p.add_argument("--precision", choices=PRECISIONS,
-                   help="default: the config's train.precision (fp32 unless it says otherwise); auto: bf16 on "
-                        "GPUs that have it, fp16 with loss scaling on older ones, fp32 on a CPU")
+                   help="compute precision (default: the config's train.precision, auto in every built-in "
+                        "config); auto: bf16 on a GPU that has it, fp16 with loss scaling on an older one; on a CPU "
+                        "bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
     p.add_argument("--seed", type=int, default=0, help="seed of the weights, the frame order and the augmentation")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with another config")
     p.add_argument("--strategy", choices=["default", "mirrored", "multiworker"], default="default",
                    help="tf.distribute: one device; MirroredStrategy over this machine's GPUs; or "
                         "MultiWorkerMirroredStrategy across the machines in TF_CONFIG. The effective batch "
                         "stays --batch-size: replicas x micro-batches x accumulation")
-    p.add_argument("--cpu-replicas", type=int, default=0, metavar="N",
+    p.add_argument("--cpu-replicas", type=count, default=0, metavar="N",
                    help="with --strategy mirrored and no GPU: mirror over N logical CPU devices (checks the "
                         "wiring; no faster)")
     return p.parse_args(argv)
@@ -89,8 +95,12 @@ def batchnorm_frozen(train_cfg, epoch, epochs):
 
 
 def make_optimizer(keras, train_cfg):
-    """SGD with momentum (the paper's), or Adam where a config asks for it (the demo's)."""
-    if train_cfg.get("optimizer", "sgd") == "adam":     # run configs of older code lack the key
+    """SGD with momentum (the paper's), or Adam / AdamW (decoupled weight decay) where a config asks."""
+    name = train_cfg.get("optimizer", "sgd")     # run configs of older code lack the key
+    if name == "adamw":
+        return keras.optimizers.AdamW(learning_rate=train_cfg["learning_rate"], weight_decay=train_cfg["weight_decay"],
+                                      global_clipnorm=train_cfg["clipnorm"])
+    if name == "adam":
         return keras.optimizers.Adam(learning_rate=train_cfg["learning_rate"], global_clipnorm=train_cfg["clipnorm"])
     return keras.optimizers.SGD(learning_rate=train_cfg["learning_rate"], momentum=train_cfg["momentum"],
                                 global_clipnorm=train_cfg["clipnorm"])
@@ -122,6 +132,13 @@ def check_frames(data, split):
     return ids
 
 
+def val_subset_ids(ids, n):
+    """`n` of the val ids, evenly spaced through the split (all of them for n = 0 or n >= len)."""
+    if not n or n >= len(ids):
+        return list(ids)
+    return [ids[i] for i in sorted({int(round(k)) for k in np.linspace(0, len(ids) - 1, n)})]
+
+
 def score_counts(score_logits, labels, threshold):
     """(sum of the positives' probabilities, positives, negatives at or above `threshold`,
     negatives): what says whether the score head is learning, summed over a micro-batch."""
@@ -143,8 +160,6 @@ def main(argv=None):
         if "voxelnet_keras.backend" in sys.modules:
             fail("--cpu-replicas must be set before TensorFlow starts: run it as its own command")
         os.environ["VOXELNET_CPU_DEVICES"] = str(args.cpu_replicas)
-    import numpy as np
-
     from .data import FrameSource, epoch_order, tf_dataset
 
     try:            # everything is checked before anything is written to --out, and before TensorFlow loads
@@ -259,15 +274,16 @@ def main(argv=None):
         return losses, score_counts(score, batch["labels"], threshold), score, regression
 
     # what validation needs of each val frame besides its voxels, read once for the whole run
-    val_frames = [(val_source.data.calib(f), val_source.data.image_shape(f), val_source.data.labels(f))
-                  for f in val_ids]
+    val_frames = {f: (val_source.data.calib(f), val_source.data.image_shape(f), val_source.data.labels(f))
+                  for f in val_ids}
+    val_subset = val_subset_ids(val_ids, args.val_frames)
 
-    def validate():
+    def validate(ids):
         """Losses, score statistics, boxes per frame (before the cap) and the paper protocol's
-        moderate BEV AP (R11, class-agnostic) of the detections at the config's threshold."""
+        moderate BEV AP (R11, class-agnostic) of the detections at the config's threshold, on `ids`."""
         losses, val_counts, boxes, detections = [], np.zeros(4), [], []
-        frames = iter(val_frames)
-        for batch in tf_dataset(val_source, val_ids, micro):
+        frames = iter([val_frames[f] for f in ids])
+        for batch in tf_dataset(val_source, ids, micro):
             loss, count, score, regression = evaluate(batch)
             losses.append(loss.numpy())
             val_counts += count.numpy()
@@ -278,7 +294,7 @@ def main(argv=None):
                 detections.append(to_kitti_objects(lidar, scores, calib, shape))
         val = np.mean(losses, 0)
         pos_score, neg_above = score_summary(val_counts)
-        ap = evaluate_frames([truth for _, _, truth in val_frames], detections, "paper")["r11"]["All"]["bev"][1]
+        ap = evaluate_frames([val_frames[f][2] for f in ids], detections, "paper")["r11"]["All"]["bev"][1]
         return {"val_loss": val[0], "val_cls_loss": val[1], "val_reg_loss": val[2], "val_pos_score": pos_score,
                 "val_neg_above": neg_above, "val_boxes_per_frame": float(np.mean(boxes)), "val_bev_ap": ap}
 
@@ -323,7 +339,7 @@ def main(argv=None):
                "lr": lr, "grad_norm": norm_sum / max(n_norms, 1)}
         print(f"  positives' mean score {pos_score:.3f}, negatives above {threshold:g}: {100 * neg_above:.3f}%")
         if chief and val_ids and (epoch % args.val_every == 0 or epoch == epochs):
-            row.update(validate())
+            row.update(validate(val_ids if epoch == epochs else val_subset))
             print(f"  val_loss {row['val_loss']:.4f}  val_cls {row['val_cls_loss']:.4f}  val_reg {row['val_reg_loss']:.4f}"
                   f"  val positives' mean score {row['val_pos_score']:.3f}, negatives above {threshold:g}: "
                   f"{100 * row['val_neg_above']:.3f}%, boxes per frame {row['val_boxes_per_frame']:.1f} (before the cap),"
