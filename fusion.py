@@ -26,15 +26,16 @@ from drawing import draw_bev, draw_image
 from kitti.cli import command_parser, out_folder, positive_float, positive_int, probability, shard, take_shard
 from kitti.io import write_text_atomic
 from resnet_fastai.crops import crop_box
-from voxelnet_keras.config import PRECISIONS
+from voxelnet_keras.config import PRECISIONS, load_config, weights_config
+from voxelnet_keras.predict import STAGES as DETECTOR_STAGES
 
 REPO = Path(__file__).resolve().parent
 DEFAULT_VOXELNET = Path("runs/voxelnet/voxelnet.weights.h5")
 DEFAULT_CLASSIFIER = Path("runs/classifier/classifier.pth")
 DEMO_FRAME = "000123"        # what --demo shows without --frame
-DEFAULT_SCORE = "product"    # measured against "detector" on the sample frames and synthetic val (README)
+DEFAULT_SCORE = "product"    # measured against "detector" on the sample frames and synthetic val (docs/deviations.md)
 MIN_CROP_PIXELS = 8          # a projected box narrower or lower than this is too small to classify
-STAGES = ("load", "fov", "voxelize", "network", "postprocess", "project", "classify")
+STAGES = (*DETECTOR_STAGES, "project", "classify")
 
 
 class UserError(Exception):
@@ -103,7 +104,6 @@ class Fusion:
     """The two trained networks and the projection between them."""
 
     def __init__(self, voxelnet_weights, classifier_weights, config=None, precision="fp32", device="auto"):
-        from voxelnet_keras.config import load_config
         voxelnet_weights, classifier_weights = Path(voxelnet_weights), Path(classifier_weights)
         if not voxelnet_weights.is_file():
             raise UserError(f"VoxelNet weights {voxelnet_weights} not found: train them with "
@@ -114,9 +114,7 @@ class Fusion:
             raise UserError(f"classifier weights {classifier_file} not found: train them with "
                             "`python -m resnet_fastai.train --out runs/classifier ...`, pass --classifier-weights, "
                             "or try `python fusion.py --demo --frame 000123`")
-        beside = voxelnet_weights.with_name("config.json")
-        config = config or (str(beside) if beside.is_file() else "paper")
-        self.config = load_config(config)
+        self.config = load_config(config or weights_config(voxelnet_weights))
         share_gpu()
         from voxelnet_keras.predict import Detector
         from resnet_fastai import Classifier

@@ -30,7 +30,7 @@ def voxelnet_part(root, work, sizes, precision):
     from voxelnet_keras.backend import tf
     from voxelnet_keras import train
     from voxelnet_keras.precision import resolve_precision
-    from voxelnet_keras.runio import read_csv
+    from kitti.io import read_csv
     gpus = tf.config.list_physical_devices("GPU")
     precision = resolve_precision(precision)
     split = work / "steps.txt"

@@ -26,7 +26,7 @@ import kitti
 from kitti.cli import command_parser, out_folder
 from kitti.eval import format_class_recall
 from kitti.io import write_text_atomic
-from voxelnet_keras.runio import read_csv
+from kitti.io import read_csv
 
 PAPER = {
     "table_3_1": {"easy": 75.52, "moderate": 54.73, "hard": 53.92, "inference_ms": 253},

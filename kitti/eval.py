@@ -352,6 +352,39 @@ def class_recall(gt_objects, det_objects, difficulty=1):
     return {**shares(*total), "per_class": {c: shares(*v) for c, v in counts.items()}}
 
 
+def score_separation(gt_objects, det_objects):
+    """How well the scores rank: each detection is matched (highest score first) to a free labelled
+    object of the paper's five classes at the paper's BEV IoU for its class, or is a false positive.
+    Returns the AUROC of matched against false-positive scores (the chance that a random matched box
+    outscores a random false positive; ties count half), both counts and both medians."""
+    from .iou import bev_iou
+    matched, false = [], []
+    for gts, dets in zip(gt_objects, det_objects):
+        gts = [g for g in gts if g.type in PAPER]
+        dets = sorted(dets, key=lambda d: -d.score)
+        overlap = bev_iou(camera_bev_rects(np.array([d.box3d for d in dets]).reshape(-1, 7)),
+                          camera_bev_rects(np.array([g.box3d for g in gts]).reshape(-1, 7)))
+        free = np.ones(len(gts), bool)
+        for k, d in enumerate(dets):
+            hits = np.flatnonzero(free & (overlap[k] >= [PAPER[g.type] for g in gts])) if gts else []
+            if len(hits):
+                free[hits[np.argmax(overlap[k, hits])]] = False
+            (matched if len(hits) else false).append(d.score)
+    m, f = np.array(matched), np.array(false)
+    if len(m) and len(f):
+        ranks = np.argsort(np.argsort(np.concatenate([m, f]), kind="stable"), kind="stable") + 1.0
+        values = np.concatenate([m, f])
+        for v in np.unique(values):                       # average ranks over ties
+            tied = values == v
+            ranks[tied] = ranks[tied].mean()
+        auroc = (ranks[:len(m)].sum() - len(m) * (len(m) + 1) / 2) / (len(m) * len(f))
+    else:
+        auroc = None
+    median = lambda a: float(np.median(a)) if len(a) else None
+    return {"auroc": None if auroc is None else float(auroc), "matched": len(m), "false_positives": len(f),
+            "matched_median_score": median(m), "false_positive_median_score": median(f)}
+
+
 def format_class_recall(named):
     """One sentence for class_recall's result (printed by fusion.py, written by paper_tables.py)."""
     if not named["objects"]:
@@ -438,6 +471,8 @@ def main(argv=None):
     p.add_argument("--operating-points", metavar="CLASS",
                    help="also print the moderate BEV curve of CLASS (All under --protocol paper) as score "
                         "thresholds with precision, recall and F1, and the threshold of the best F1")
+    p.add_argument("--score-separation", action="store_true",
+                   help="also print the AUROC of matched boxes' scores against false positives' (paper's IoU)")
     args = p.parse_args(argv)
     try:
         start = time.perf_counter()
@@ -450,6 +485,8 @@ def main(argv=None):
                 raise ValueError(f"--operating-points {args.operating_points!r}: one of {', '.join(known)} "
                                  f"under --protocol {args.protocol}")
             result["operating_points"] = operating_points(gts, dets, args.operating_points, protocol=args.protocol)
+        if args.score_separation:
+            result["score_separation"] = score_separation(gts, dets)
         result["frames"], result["seconds"] = len(gts), round(time.perf_counter() - start, 2)
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
@@ -457,6 +494,11 @@ def main(argv=None):
     print(format_table(result))
     if args.operating_points:
         print(format_operating_points(result["operating_points"]))
+    if args.score_separation:
+        sep = result["score_separation"]
+        print(f"score separation: AUROC {sep['auroc']} of {sep['matched']} matched boxes (median score "
+              f"{sep['matched_median_score']}) against {sep['false_positives']} false positives (median "
+              f"{sep['false_positive_median_score']})")
     print(f"{len(gts)} frames in {result['seconds']} s")
     if args.json:
         write_text_atomic(args.json, json.dumps(result, indent=2))

@@ -1,6 +1,8 @@
 """Readers and writers for KITTI velodyne scans, images and object labels, and the atomic
 writes every output goes through."""
+import csv
 from dataclasses import dataclass
+from io import StringIO
 from pathlib import Path
 import difflib
 import os
@@ -177,3 +179,21 @@ def save_figure_atomic(fig, path, **savefig):
 def write_labels(path, objects):
     """15 fields per object, 16 when it has a score."""
     write_text_atomic(path, "".join(o.to_line() + "\n" for o in objects))
+
+
+def write_csv_atomic(path, rows, fields=None):
+    """Rows (dicts) as CSV, written atomically; `fields` default the first row's keys."""
+    buffer = StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=fields or (list(rows[0]) if rows else ["epoch"]))
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(path, buffer.getvalue())
+
+
+def read_csv(path):
+    """The rows of a CSV file as dicts; none where it does not exist (a run not begun)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))

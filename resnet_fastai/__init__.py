@@ -1,6 +1,5 @@
 """The paper's classifier: a fastai ResNet-101 on KITTI crops (never imports TensorFlow)."""
+from .crops import CLASSES
 from .inference import Classifier
-
-CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")
 
 __all__ = ["Classifier", "CLASSES"]

@@ -2,9 +2,7 @@
 
 python -m resnet_fastai.crops --data-root R --split train --out CROPS [--per-class 1000] [--seed 0]
 """
-import csv
 import dataclasses
-import io
 import sys
 from collections import Counter
 from pathlib import Path
@@ -12,9 +10,9 @@ from pathlib import Path
 import numpy as np
 
 import kitti
-from kitti.io import write_png_atomic, write_text_atomic
+from kitti.io import write_csv_atomic, write_png_atomic
 
-CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")
+CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")      # the paper's five, what the classifier names
 MANIFEST_FIELDS = ["path", "frame", "index", "class", "x1", "y1", "x2", "y2", "truncation", "occlusion"]
 
 
@@ -126,11 +124,7 @@ def make_crops(root, split, out, per_class=1000, seed=0, progress=True, boxes="l
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = write_crops(data, balance(found, per_class, seed), out, progress)
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=MANIFEST_FIELDS)
-    writer.writeheader()
-    writer.writerows(rows)
-    write_text_atomic(out / "manifest.csv", buffer.getvalue())
+    write_csv_atomic(out / "manifest.csv", rows, MANIFEST_FIELDS)
     plot_counts(counts, out / "class_counts.png")
     plot_examples(out, rows, out / "examples.png", seed=seed)
     return rows, counts

@@ -7,14 +7,12 @@ python -m resnet_fastai.train --crops CROPS --out RUN [--arch resnet101] [--no-p
 On several GPUs (or machines): `torchrun --nproc_per_node N -m resnet_fastai.train ...` (or
 `accelerate launch -m resnet_fastai.train ...`): torch DDP through fastai (distributed.py).
 """
-import csv
-import io
 import json
 import time
 from pathlib import Path
 
 from kitti.cli import command_parser, count, fail, out_folder, positive_int
-from kitti.io import write_atomic, write_text_atomic
+from kitti.io import write_atomic, write_csv_atomic, write_text_atomic
 from kitti.runs import prepare_run_dir
 
 from .distributed import broadcast_from_rank0, ddp, is_rank0, on_rank0_alone, start_processes, world
@@ -189,18 +187,10 @@ def fit_stage(learn, stage, epochs, lr, state, checkpoint, out):
                                 cbs=[history_callback(checkpoint, state, start)])
     if not is_rank0():
         return
-    write_csv(out / f"history_{stage}.csv", state["history"])
-    write_csv(out / f"schedule_{stage}.csv", state["schedule"])
+    write_csv_atomic(out / f"history_{stage}.csv", state["history"])
+    write_csv_atomic(out / f"schedule_{stage}.csv", state["schedule"])
     plot_history(state["history"], out / f"loss_{stage}.png", stage)
     plot_schedule(state["schedule"], out / f"schedule_{stage}.png", stage)
-
-
-def write_csv(path, rows):
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else ["epoch"])
-    writer.writeheader()
-    writer.writerows(rows)
-    write_text_atomic(path, buffer.getvalue())
 
 
 def evaluate(learn):

@@ -1,4 +1,4 @@
-"""Beyond one device (issue 17), on this CPU: MirroredStrategy over two logical CPU devices and
+"""Beyond one device, on this CPU: MirroredStrategy over two logical CPU devices and
 MultiWorkerMirroredStrategy over two local worker processes give the weights of the one-device
 step that accumulates the same frames; the epoch's frames are shared out without overlap; the
 classifier trains under torch DDP (gloo) on two processes."""

@@ -274,3 +274,19 @@ def test_operating_points_pick_the_threshold_of_the_best_f1():
     i = points["thresholds"].index(0.9)
     assert points["precision"][i] == pytest.approx(41 / 51) and points["recall"][i] == 1
     assert points["best_f1"] == pytest.approx(2 * (41 / 51) / (1 + 41 / 51))
+
+
+def test_score_separation_is_the_auroc_of_matched_against_false_positives():
+    """Matched 0.9, 0.6 (a duplicate of the first car at 0.8 is a false positive, as is a box on
+    nothing at 0.7): of the 2 x 2 pairs, matched outscores false in 0.9>0.8, 0.9>0.7 only: 2/4."""
+    gts = [[car(), car(x=-5.0)]]
+    dets = [[car(score=0.9), car(score=0.8), car(x=-5.0, score=0.6), car(x=12.0, score=0.7)]]
+    sep = ke.score_separation(gts, dets)
+    assert (sep["matched"], sep["false_positives"]) == (2, 2)
+    assert sep["auroc"] == pytest.approx(0.5)
+    assert sep["matched_median_score"] == pytest.approx(0.75) and sep["false_positive_median_score"] == pytest.approx(0.75)
+    ranked = [[car(score=0.9), car(x=-5.0, score=0.8), car(x=12.0, score=0.2)]]
+    assert ke.score_separation(gts, ranked)["auroc"] == 1.0                  # every match above every false one
+    tied = [[car(score=0.5), car(x=12.0, score=0.5)]]
+    assert ke.score_separation([[car()]], tied)["auroc"] == 0.5              # a tie counts half
+    assert ke.score_separation([[car()]], [[car(score=0.9)]])["auroc"] is None

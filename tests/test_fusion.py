@@ -217,7 +217,7 @@ def fitted(sample_root, tmp_path_factory):
 
 
 def test_fused_output_names_the_moderate_objects(fitted, sample_root, tmp_path):
-    # Issue 6's bar: the class of at least 80% of the moderate ground truth. Five of the six
+    # The fused system's target: the class of at least 80% of the moderate ground truth. Five of the six
     # moderate objects lie inside the small grid's 51.2 m (the truck of 000001 is 69 m away),
     # so this asks for every one of those five, found at the paper's BEV IoU and named right.
     proc = fusion_cli("--split", "sample", "--data-root", sample_root, "--voxelnet-weights",

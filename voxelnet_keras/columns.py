@@ -1,4 +1,4 @@
-"""The middle layers' grid as one background column plus the stored columns (issue 14).
+"""The middle layers' grid as one background column plus the stored columns.
 
 After the first middle layer every cell that no voxel reaches holds the same vector
 ReLU(BN(0)), and a 3x3x3 convolution of a constant region gives another constant. So each

@@ -89,6 +89,12 @@ def check_ranges(config, where):
             raise ValueError(f"{where}: config key '{'.'.join(keys)}' is {v!r}; one of {', '.join(options)}")
 
 
+def weights_config(weights):
+    """The config a run trained its weights with: config.json beside them, else `paper`."""
+    beside = Path(weights).with_name("config.json")
+    return str(beside) if beside.is_file() else "paper"
+
+
 DTYPE_POLICIES = {"fp32": "float32", "bf16": "mixed_bfloat16", "fp16": "mixed_float16"}   # Keras policy names
 PRECISIONS = (*DTYPE_POLICIES, "auto")     # --precision and train.precision; "auto" picks one per device
 

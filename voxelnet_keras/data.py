@@ -32,7 +32,7 @@ def unseen(members, config):
     (`members` (N, G): which point lies in which box).
     A LiDAR detector cannot see them: their anchors are ignored, as an ignored class's are, not
     asked to be positive over empty space (a third of the synthetic frames' objects, all of
-    occlusion 3, have no point; README)."""
+    occlusion 3, have no point; docs/deviations.md)."""
     least = config["targets"].get("min_points_in_box", 0)     # run configs of older code lack it
     return members.sum(0) < least
 
@@ -124,7 +124,7 @@ def tf_dataset(source, ids, batch_size, epoch=0, order=None):
     padding = {k: tf.constant(-1 if k == "labels" else 0, d) for k, (_, d) in SIGNATURE.items()}
     # No autotuning: nothing here is tunable (one generator, a fixed prefetch), and its model
     # thread, which sleeps 10 ms, 20 ms, ... up to 60 s between rounds, holds up the iterator's
-    # teardown until it wakes: every epoch ran to the next of 20.5 / 41 / 82 / 142 s (README).
+    # teardown until it wakes: every epoch ran to the next of 20.5 / 41 / 82 / 142 s (docs/experiments.md).
     options = tf.data.Options()
     options.autotune.enabled = False
     return ds.padded_batch(batch_size, padding_values=padding).prefetch(2).with_options(options)

@@ -18,7 +18,7 @@ def make_strategy(name):
     if name == "multiworker":
         if "TF_CONFIG" not in os.environ:
             raise ValueError("--strategy multiworker needs TF_CONFIG (the cluster and this worker's task); "
-                             "see the README's 'More than one GPU'")
+                             "see docs/kitti.md, 'More than one GPU'")
         return tf.distribute.MultiWorkerMirroredStrategy()
     if name == "default":
         return tf.distribute.get_strategy()

@@ -101,10 +101,9 @@ def main(argv=None):
     p.add_argument("--precision", choices=PRECISIONS, default="auto", help="compute precision; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
     args = p.parse_args(argv)
     import kitti
-    from .config import load_config
+    from .config import load_config, weights_config
     try:
-        beside = Path(args.weights).with_name("config.json")
-        config = load_config(args.config or (str(beside) if beside.is_file() else "paper"))
+        config = load_config(args.config or weights_config(args.weights))
         data = kitti.Dataset.for_split(args.data_root, args.split)
         ids = take_shard(data.ids(args.split), args.shard)
         detector = Detector(config, args.weights, args.precision)

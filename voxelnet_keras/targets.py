@@ -18,7 +18,7 @@ def yaw_residual(box_yaw, anchor_yaw):
 
 def encode(boxes, anchors):
     """Residuals of boxes against their anchors, eq. 1.1-1.7. The yaw residual is taken modulo
-    pi (a box and its 180-degree turn are the same box; see README deviations)."""
+    pi (a box and its 180-degree turn are the same box; see docs/deviations.md)."""
     d = anchor_diagonal(anchors)
     return np.stack([(boxes[..., 0] - anchors[..., 0]) / d,                       # (1.1)
                      (boxes[..., 1] - anchors[..., 1]) / d,                       # (1.2)

@@ -87,7 +87,7 @@ def learning_rate(train_cfg, epoch, epochs):
 def batchnorm_frozen(train_cfg, epoch, epochs):
     """Whether BatchNorm trains on its moving averages (frozen: no longer updated) in `epoch`:
     after `batchnorm_frozen_after_epoch`, stretched to a run of `epochs` as the rate drop is. A
-    frame's own statistics make every box depend on the rest of the frame (README); the frozen
+    frame's own statistics make every box depend on the rest of the frame (docs/deviations.md); the frozen
     epochs teach the network the fixed normalisation that inference (`inference.batchnorm:
     moving`) then uses."""
     after = train_cfg.get("batchnorm_frozen_after_epoch")     # run configs of older code lack it
@@ -181,7 +181,8 @@ def main(argv=None):
     from .model import build_model
     from .postprocess import detect, to_kitti_objects
     from .precision import set_precision
-    from .runio import read_csv, save_weights_atomic, write_csv_atomic
+    from kitti.io import read_csv, write_csv_atomic
+    from .runio import save_weights_atomic
     from .plots import plot_history
 
     precision = set_precision(precision)
