@@ -122,8 +122,34 @@ def test_a_precision_the_config_cannot_have_is_named():
     config["train"]["precision"] = "bf61"
     with pytest.raises(ValueError, match="config 'small': train.precision 'bf61' is not one of fp32, bf16, fp16, auto"):
         training_precision(config)
-    del config["train"]["precision"]                     # a run config written by older code
-    assert training_precision(config) == "fp32"
+
+
+def test_an_older_run_config_is_upgraded_in_one_place_or_refused(tmp_path):
+    """A run's config.json of version 1 (before the "version" key) lacks the keys added since: each
+    takes the value that code used; a config of an unknown version, or lacking another key, is refused."""
+    from voxelnet_keras.config import VERSION, VERSION_1_DEFAULTS, load_config
+    old = load_config("demo")
+    del old["version"]
+    for section, keys in VERSION_1_DEFAULTS.items():
+        if isinstance(keys, dict):
+            for key in keys:
+                del old[section][key]
+        else:
+            del old[section]
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    upgraded = load_config(str(tmp_path / "config.json"))
+    assert upgraded["version"] == VERSION
+    assert upgraded["train"]["precision"] == "fp32" and upgraded["train"]["optimizer"] == "sgd"
+    assert upgraded["loss"]["classification"] == "eq_1_8" and upgraded["voxel_offsets"] == ["mean"]
+    assert upgraded["rpn"] == load_config("demo")["rpn"]               # what it had is kept
+    (tmp_path / "future.json").write_text(json.dumps({**load_config("demo"), "version": 9}))
+    with pytest.raises(ValueError, match="config version 9; this code reads versions 1 to 2"):
+        load_config(str(tmp_path / "future.json"))
+    lacking = load_config("demo")
+    del lacking["anchor"]
+    (tmp_path / "lacking.json").write_text(json.dumps(lacking))
+    with pytest.raises(ValueError, match="lacks anchor"):
+        load_config(str(tmp_path / "lacking.json"))
 
 
 def test_short_run_loss_falls_and_writes_outputs(small_run):

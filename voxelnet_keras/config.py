@@ -7,6 +7,16 @@ import numpy as np
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 ROOT_CONFIG = CONFIG_DIR / "paper.json"      # every config is paper.json with some values changed
+VERSION = 2                                  # paper.json's "version": raise it when a key is added or changes meaning
+# Version 1 (no "version" key): run configs written before 2026-12-18 lack some of these keys; each
+# takes the value the code of that time used without it, so an old run infers as it trained.
+VERSION_1_DEFAULTS = {"description": "", "voxel_offsets": ["mean"], "middle": "sparse",
+                      "targets": {"min_points_in_box": 0, "inside_box_never_negative": False},
+                      "loss": {"classification": "eq_1_8", "focal_alpha": 0.25, "focal_gamma": 2.0},
+                      "augment": {"flip_probability": 0.0},
+                      "train": {"optimizer": "sgd", "weight_decay": 0.0, "batchnorm_frozen_after_epoch": None,
+                                "precision": "fp32"},
+                      "inference": {"merge_iou": None, "batchnorm": "frame"}}
 
 
 def _kind(value):
@@ -19,12 +29,15 @@ def _kind(value):
     return {str: "a string", list: "a list", dict: "a section ({...})"}.get(type(value), type(value).__name__)
 
 
-def _merge(base, override, where, prefix=""):
+def _merge(base, override, where, prefix="", strict=True):
     """`override` on top of `base`; a key the base does not have is a mistake (a misspelt key
     would otherwise be ignored), named with the nearest valid one, and so is a value of another
-    kind than the base's (null in the base takes any)."""
+    kind than the base's (null in the base takes any). `strict=False` takes keys the base lacks."""
     merged = dict(base)
     for key, value in override.items():
+        if key not in base and not strict:
+            merged[key] = value
+            continue
         if key not in base:
             near = difflib.get_close_matches(key, list(base), n=1)
             hint = f"; did you mean '{prefix}{near[0]}'?" if near else f"; valid here: {', '.join(base)}"
@@ -33,7 +46,7 @@ def _merge(base, override, where, prefix=""):
             raise ValueError(f"{where}: config key '{prefix}{key}' is {value!r}; expected {_kind(base[key])} "
                              f"(as in {base[key]!r})")
         nested = isinstance(value, dict) and isinstance(base[key], dict)
-        merged[key] = _merge(base[key], value, where, f"{prefix}{key}.") if nested else value
+        merged[key] = _merge(base[key], value, where, f"{prefix}{key}.", strict) if nested else value
     return merged
 
 
@@ -52,8 +65,36 @@ def load_config(name_or_path):
     if "base" in config:
         config = _merge(load_config(config.pop("base")), config, path)
     elif path != ROOT_CONFIG:
-        _merge(load_config(ROOT_CONFIG), config, path)      # a whole config (a run's): its keys and kinds checked
+        config = upgrade(config, path)          # a whole config (a run's): upgraded, its keys and kinds checked
     check_ranges(config, path)
+    return config
+
+
+def _missing(reference, config, prefix=""):
+    """Keys of `reference` that `config` lacks, dotted."""
+    gaps = []
+    for key, value in reference.items():
+        if key not in config:
+            gaps.append(prefix + key)
+        elif isinstance(value, dict) and isinstance(config[key], dict):
+            gaps += _missing(value, config[key], f"{prefix}{key}.")
+    return gaps
+
+
+def upgrade(config, where):
+    """A whole config of this version as it is; one of version 1 with the keys it lacks added as
+    that code used them (VERSION_1_DEFAULTS); anything else refused in one line."""
+    version = config.get("version", 1)
+    if version == 1:
+        config = {**_merge(VERSION_1_DEFAULTS, config, where, strict=False), "version": VERSION}
+    if version not in (1, VERSION):
+        raise ValueError(f"{where}: config version {version!r}; this code reads versions 1 to {VERSION}")
+    root = json.loads(ROOT_CONFIG.read_text())
+    gaps = _missing(root, config)
+    if gaps:
+        raise ValueError(f"{where}: a config of version {version} lacks {', '.join(gaps)}: not one this code "
+                         "wrote; give a built-in config name or a config with \"base\"")
+    _merge(root, config, where)                 # keys and kinds checked against paper.json
     return config
 
 
@@ -100,9 +141,8 @@ PRECISIONS = (*DTYPE_POLICIES, "auto")     # --precision and train.precision; "a
 
 
 def training_precision(config, override=None):
-    """The precision a run trains in: `override` (--precision), else the config's train.precision
-    (fp32 where a run config of older code lacks it)."""
-    name = override or config["train"].get("precision", "fp32")
+    """The precision a run trains in: `override` (--precision), else the config's train.precision."""
+    name = override or config["train"]["precision"]
     if name not in PRECISIONS:
         raise ValueError(f"config {config['name']!r}: train.precision {name!r} is not one of {', '.join(PRECISIONS)}")
     return name
@@ -110,8 +150,7 @@ def training_precision(config, override=None):
 
 def check_batchnorm(config):
     """Frozen BatchNorm epochs train the network for the moving averages: inference must use them."""
-    if config["train"].get("batchnorm_frozen_after_epoch") is not None and \
-            config["inference"].get("batchnorm", "frame") != "moving":
+    if config["train"]["batchnorm_frozen_after_epoch"] is not None and config["inference"]["batchnorm"] != "moving":
         raise ValueError(f"config {config['name']!r}: train.batchnorm_frozen_after_epoch needs "
                          "inference.batchnorm 'moving' (the statistics the frozen epochs train for)")
 

@@ -33,8 +33,7 @@ def unseen(members, config):
     A LiDAR detector cannot see them: their anchors are ignored, as an ignored class's are, not
     asked to be positive over empty space (a third of the synthetic frames' objects, all of
     occlusion 3, have no point; docs/deviations.md)."""
-    least = config["targets"].get("min_points_in_box", 0)     # run configs of older code lack it
-    return members.sum(0) < least
+    return members.sum(0) < config["targets"]["min_points_in_box"]
 
 
 CACHE_BYTES = 512 * 2 ** 20     # what FrameSource keeps of the frames it has read (about 0.33 MB a frame)

@@ -154,10 +154,9 @@ class VoxelNet(keras.Model):
         self.config = config
         anchors_per_cell = len(config["anchor"]["yaws_deg"])
         # BatchNorm statistics at inference and validation: each frame's own or the moving averages
-        bn = config["inference"].get("batchnorm", "frame")        # run configs of older code lack it
+        bn = config["inference"]["batchnorm"]
         self.feature_net = FeatureNet(config["vfe_channels"], bn)
-        # run configs of older code lack "middle": sparse is exact, so they get it too
-        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn, config.get("middle", "sparse"))
+        self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn, config["middle"])
         self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell, bn)
 
     def call(self, inputs, training=False):

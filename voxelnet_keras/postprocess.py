@@ -63,7 +63,7 @@ def detect(score_logits, regression, anchors, config, score_threshold=None, coun
     candidates = np.nonzero(scores >= threshold)[0]
     candidates = candidates[np.argsort(-scores[candidates], kind="stable")[:inf["pre_nms_top_k"]]]
     boxes = decode(np.asarray(regression, np.float64).reshape(-1, 7)[candidates], flat_anchors[candidates])
-    merge_iou = inf.get("merge_iou")                  # run configs of older code lack it: no merging
+    merge_iou = inf["merge_iou"]                       # null: no merging
     clusters = None if merge_iou is None else []
     keep = rotated_nms(boxes, scores[candidates], inf["nms_iou"], merge_iou=merge_iou, clusters=clusters)
     if counts is not None:

@@ -90,13 +90,13 @@ def batchnorm_frozen(train_cfg, epoch, epochs):
     frame's own statistics make every box depend on the rest of the frame (docs/deviations.md); the frozen
     epochs teach the network the fixed normalisation that inference (`inference.batchnorm:
     moving`) then uses."""
-    after = train_cfg.get("batchnorm_frozen_after_epoch")     # run configs of older code lack it
+    after = train_cfg["batchnorm_frozen_after_epoch"]
     return after is not None and epoch > stretched(train_cfg, after, epochs)
 
 
 def make_optimizer(keras, train_cfg):
     """SGD with momentum (the paper's), or Adam / AdamW (decoupled weight decay) where a config asks."""
-    name = train_cfg.get("optimizer", "sgd")     # run configs of older code lack the key
+    name = train_cfg["optimizer"]
     if name == "adamw":
         return keras.optimizers.AdamW(learning_rate=train_cfg["learning_rate"], weight_decay=train_cfg["weight_decay"],
                                       global_clipnorm=train_cfg["clipnorm"])

@@ -17,8 +17,8 @@ def point_features(config):
 
 
 def offsets_of(config):
-    """The config's `voxel_offsets`; a run's config.json written before the key existed had the paper's."""
-    return config.get("voxel_offsets", ["mean"])
+    """The config's `voxel_offsets`."""
+    return config["voxel_offsets"]
 
 
 def voxelize(points, config, rng=None):
