@@ -9,6 +9,7 @@ each box is projected through the KITTI calibration into image_2, and the ResNet
 
 Exit status 2 with one line on stderr for bad input (missing weights, data root, frame, file).
 """
+import argparse
 import json
 import os
 import sys
@@ -282,7 +283,15 @@ def main(argv=None):
         out.mkdir(parents=True, exist_ok=True)
         if args.low_light_study:
             from low_light import low_light_study
-            return low_light_study(fusion, data, ids, out, args) or 0
+
+            def at_darkness(gamma, sub):
+                """The split fused with the camera darkened to `gamma` into `sub`: LiDAR boxes, scores, accuracies."""
+                options = argparse.Namespace(**{**vars(args), "darken": gamma})
+                boxes = [[d["lidar_box"] for d in fuse_frame(fusion, data, frame, sub, options, quiet=True)[0]]
+                         for frame in ids]
+                return (boxes, evaluate_split(data, ids, sub), ground_truth_accuracy(fusion, data, ids, gamma),
+                        ground_truth_accuracy(fusion, data, ids, gamma, "projected"))
+            return low_light_study(at_darkness, out) or 0
         runs = []
         iterator = ids
         if len(ids) > 1:

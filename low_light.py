@@ -4,28 +4,24 @@ import json
 
 import numpy as np
 
-from fusion import evaluate_split, fuse_frame, ground_truth_accuracy
 from kitti.io import save_figure_atomic, write_text_atomic
 
 DARKNESS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
 
 
-def low_light_study(fusion, data, ids, out, args):
+def low_light_study(at_darkness, out):
+    """`at_darkness(gamma, folder)`: the split fused at that darkness into the folder, as (LiDAR boxes per
+    frame, evaluate_split's scores, the classifier's accuracy on the labelled and on the projected boxes)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     rows = []
     for gamma in DARKNESS:
-        args.darken = gamma
         sub = out / f"darken_{gamma:g}"
         sub.mkdir(parents=True, exist_ok=True)
-        boxes = []
-        for frame in ids:
-            detections, _ = fuse_frame(fusion, data, frame, sub, args, quiet=True)
-            boxes.append([d["lidar_box"] for d in detections])
-        scores = evaluate_split(data, ids, sub)
-        rows.append({"gamma": gamma, "classification_accuracy": ground_truth_accuracy(fusion, data, ids, gamma),
-                     "classification_accuracy_projected": ground_truth_accuracy(fusion, data, ids, gamma, "projected"),
+        boxes, scores, accuracy, accuracy_projected = at_darkness(gamma, sub)
+        rows.append({"gamma": gamma, "classification_accuracy": accuracy,
+                     "classification_accuracy_projected": accuracy_projected,
                      "fused_ap_moderate": float(np.mean([scores["official"]["r40"][c]["bbox"][1]
                                                          for c in ("Car", "Pedestrian", "Cyclist")])),
                      "lidar_ap_moderate": scores["paper"]["r40"]["All"]["bev"][1],

@@ -288,3 +288,18 @@ def test_show_gt_draws_the_labels_beside_the_detections_in_both_pictures(sample,
     # the camera's field of view: two rays from the sensor, the range rings every 10 m
     bev = cv2.imread(str(tmp_path / "bev.png"))
     assert np.all(bev == (90, 90, 0), -1).sum() > 300 and np.all(bev == (60, 60, 60), -1).sum() > 300
+
+
+def test_low_light_darkens_the_camera_and_leaves_the_lidar_boxes_alone(weights, sample_root, tmp_path):
+    """The study fuses the split at six darkness levels: the LiDAR boxes and their AP stay the same
+    (the darkness touches the camera only), each level written to its own folder."""
+    split = tmp_path / "two.txt"
+    split.write_text("000001\n000004\n")
+    proc = fusion_cli("--split", split, "--data-root", sample_root, *weights, "--out", tmp_path / "dark",
+                      "--score-threshold", "0.05", "--low-light-study")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    study = json.loads((tmp_path / "dark" / "low_light.json").read_text())
+    assert [r["gamma"] for r in study["rows"]] == [1.0, 1.5, 2.0, 3.0, 4.0, 6.0]
+    assert study["lidar_detections_unchanged"] is True
+    assert len({r["lidar_ap_moderate"] for r in study["rows"]}) == 1
+    assert (tmp_path / "dark" / "low_light.png").is_file() and (tmp_path / "dark" / "darken_6" / "000004.png").is_file()
