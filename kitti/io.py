@@ -8,6 +8,7 @@ import difflib
 import os
 import re
 import uuid
+import warnings
 
 import numpy as np
 
@@ -197,3 +198,11 @@ def read_csv(path):
         return []
     with path.open() as f:
         return list(csv.DictReader(f))
+
+
+def finite_points(points, where):
+    """The points of a cloud whose every value is finite; the others dropped with a warning naming `where`."""
+    ok = np.isfinite(points).all(1)
+    if not ok.all():
+        warnings.warn(f"{where}: dropped {int((~ok).sum())} points with NaN or infinite values")
+    return points[ok]

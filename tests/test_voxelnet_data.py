@@ -11,9 +11,11 @@ from kitti.iou import bev_iou
 from voxelnet_keras.anchors import make_anchors
 from voxelnet_keras.augment import augment, flip_y, perturb_boxes
 from voxelnet_keras.config import grid_shape, load_config
-from voxelnet_keras.data import FrameSource, finite_points, ground_truth
+from kitti.io import finite_points
+from voxelnet_keras.data import FrameSource, ground_truth
 from voxelnet_keras.postprocess import merge_clusters, rotated_nms
-from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets, decode, encode, yaw_residual
+from voxelnet_keras.box_coder import decode, encode, yaw_residual
+from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets
 from voxelnet_keras.voxelize import voxelize
 
 PAPER = load_config("paper")

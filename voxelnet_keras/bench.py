@@ -85,7 +85,7 @@ def matmul_peak_tflops(precision, n=4096, repeats=5):
 def time_inference(config, weights, data, ids, precision, repeats):
     from .backend import tf
     from .anchors import make_anchors
-    from .data import finite_points
+    from kitti.io import finite_points
     from .model import build_model
     from .postprocess import detect, to_kitti_objects
     from .precision import set_precision

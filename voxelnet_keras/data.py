@@ -1,22 +1,14 @@
 """The input pipeline: read, FOV crop, augment, voxelise, targets; batched with tf.data."""
-import warnings
-
 import numpy as np
 
 import kitti
 from kitti.geometry import points_in_lidar_boxes
+from kitti.io import finite_points
 
 from .anchors import make_anchors
 from .augment import augment
 from .targets import assign_targets
 from .voxelize import point_features, voxelize
-
-
-def finite_points(points, where):
-    ok = np.isfinite(points).all(1)
-    if not ok.all():
-        warnings.warn(f"{where}: dropped {int((~ok).sum())} points with NaN or infinite values")
-    return points[ok]
 
 
 def ground_truth(objects, calib, config):

@@ -5,7 +5,7 @@ import kitti
 from kitti.geometry import lidar_bev_rects, limit_angle
 from kitti.iou import bev_iou_pairs
 
-from .targets import decode, yaw_residual
+from .box_coder import decode, yaw_residual
 
 
 def rotated_nms(boxes, scores, iou_threshold, max_keep=None, merge_iou=None, clusters=None):

@@ -70,7 +70,7 @@ class Detector:
     def detect_frame(self, data, frame_id, score_threshold=None, timing=None, counts=None):
         """One frame of a kitti.Dataset, read, FOV-cropped and detected."""
         import kitti
-        from .data import finite_points
+        from kitti.io import finite_points
         timing = {} if timing is None else timing
         t = time.perf_counter()
         calib, shape = data.calib(frame_id), data.image_shape(frame_id)
