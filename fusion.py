@@ -9,7 +9,7 @@ each box is projected through the KITTI calibration into image_2, and the ResNet
 
 Exit status 2 with one line on stderr for bad input (missing weights, data root, frame, file).
 """
-import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -216,14 +216,23 @@ def print_table(frame_id, detections, timing):
           f", total {1000 * sum(timing.get(s, 0) for s in STAGES):.1f}")
 
 
-def fuse_frame(fusion, data, frame_id, out, args, quiet=False):
-    detections, timing, image = fusion.run(data, frame_id, args.score_threshold, args.darken)
-    kitti.write_labels(out / f"{frame_id}.txt", to_objects(detections, args.score))
-    write_text_atomic(out / f"{frame_id}.json", json.dumps({"frame": frame_id, "darken": args.darken,
+@dataclasses.dataclass(frozen=True)
+class FrameOptions:
+    """What the frame loop takes of the command line."""
+    score_threshold: float | None = None     # VoxelNet's; None: the config's
+    darken: float = 1.0                      # camera gamma before classification
+    score: str = DEFAULT_SCORE               # the results' score rule (fused_score)
+    show_gt: bool = False                    # draw the labels too
+
+
+def fuse_frame(fusion, data, frame_id, out, options, quiet=False):
+    detections, timing, image = fusion.run(data, frame_id, options.score_threshold, options.darken)
+    kitti.write_labels(out / f"{frame_id}.txt", to_objects(detections, options.score))
+    write_text_atomic(out / f"{frame_id}.json", json.dumps({"frame": frame_id, "darken": options.darken,
                                                             "detections": detections}, indent=2))
     if not quiet:
         calib = data.calib(frame_id)
-        truth = data.labels(frame_id) if args.show_gt and data.has_labels(frame_id) else ()
+        truth = data.labels(frame_id) if options.show_gt and data.has_labels(frame_id) else ()
         draw_image(image, detections, calib, out / f"{frame_id}.png", truth)
         points = data.velodyne(frame_id)
         points = points[kitti.fov_mask(points, calib, image.shape)]
@@ -281,13 +290,14 @@ def main(argv=None):
         fusion = Fusion(args.voxelnet_weights, args.classifier_weights, args.voxelnet_config, args.precision, args.device)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
+        options = FrameOptions(args.score_threshold, args.darken, args.score, args.show_gt)
         if args.low_light_study:
             from low_light import low_light_study
 
             def at_darkness(gamma, sub):
                 """The split fused with the camera darkened to `gamma` into `sub`: LiDAR boxes, scores, accuracies."""
-                options = argparse.Namespace(**{**vars(args), "darken": gamma})
-                boxes = [[d["lidar_box"] for d in fuse_frame(fusion, data, frame, sub, options, quiet=True)[0]]
+                dark = dataclasses.replace(options, darken=gamma)
+                boxes = [[d["lidar_box"] for d in fuse_frame(fusion, data, frame, sub, dark, quiet=True)[0]]
                          for frame in ids]
                 return (boxes, evaluate_split(data, ids, sub), ground_truth_accuracy(fusion, data, ids, gamma),
                         ground_truth_accuracy(fusion, data, ids, gamma, "projected"))
@@ -299,7 +309,7 @@ def main(argv=None):
             iterator = tqdm(ids, desc="fusion", unit="frame")
         for frame in iterator:
             for _ in range(args.repeats):
-                runs.append(fuse_frame(fusion, data, frame, out, args, quiet=len(ids) > 1)[1])
+                runs.append(fuse_frame(fusion, data, frame, out, options, quiet=len(ids) > 1)[1])
         if args.eval and args.split:
             scores = evaluate_split(data, ids, out)
             scores["classifier_accuracy"] = {b: ground_truth_accuracy(fusion, data, ids, boxes=b)

@@ -7,6 +7,15 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = Path(os.environ.get("KITTI_SAMPLE", REPO.parent / "shared" / "kitti_sample"))
+# Fixtures that train a model in a subprocess: every test that uses one is `slow` (python -m pytest
+# -m "not slow" is the quick subset to run while working; CI runs everything).
+TRAINING_FIXTURES = {"small_run", "sample_classifier", "trained_run", "one_device_run", "fused", "weights", "fitted"}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if TRAINING_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")
