@@ -12,7 +12,8 @@ import numpy as np
 import kitti
 from kitti.io import write_csv_atomic, write_png_atomic
 
-CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")      # the paper's five, what the classifier names
+from . import CLASSES
+
 MANIFEST_FIELDS = ["path", "frame", "index", "class", "x1", "y1", "x2", "y2", "truncation", "occlusion"]
 
 

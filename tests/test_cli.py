@@ -1,5 +1,6 @@
 """One convention for every command: --help names the command as it is run, shows defaults and
 ends with an example; a usage error is one line on stderr and exit status 2."""
+import json
 import re
 import subprocess
 import sys
@@ -104,7 +105,9 @@ def bad(tmp_path_factory):
     (root / "threshold.json").write_text('{"base": "small", "inference": {"score_threshold": "0.9"}}')
     (root / "high.json").write_text('{"base": "small", "inference": {"score_threshold": 9.5}}')
     (root / "loss.json").write_text('{"base": "small", "loss": {"classification": "focall"}}')
-    (root / "whole.json").write_text('{"name": "whole", "train": {"batch_size": [2]}}')
+    whole = json.loads((REPO / "voxelnet_keras" / "configs" / "paper.json").read_text())
+    whole["train"]["batch_size"] = [2]                  # a whole config (as a run writes) with a list for a number
+    (root / "whole.json").write_text(json.dumps(whole))
     (root / "broken.json").write_text('{"base": "small", ')
     (root / "afile").write_text("not a folder\n")
     (root / "crops").mkdir()
