@@ -359,3 +359,14 @@ def test_predict_shards_fill_one_folder_as_one_process_does(small_run, sample_ro
     bad = run("voxelnet_keras.predict", "--weights", "w", "--data-root", ".", "--split", "s", "--out", "o",
               "--shard", "3/3")
     assert bad.returncode == 2 and "I must be in 0..N-1" in bad.stderr
+
+
+def test_the_val_subset_is_fixed_evenly_spaced_and_the_whole_split_when_asked():
+    from voxelnet_keras.train import val_subset_ids
+    ids = [f"{i:06d}" for i in range(3769)]
+    subset = val_subset_ids(ids, 200)
+    assert len(subset) == 200 and subset[0] == ids[0] and subset[-1] == ids[-1]
+    assert subset == val_subset_ids(ids, 200)                           # the same frames every epoch
+    gaps = np.diff([int(i) for i in subset])
+    assert gaps.min() >= 18 and gaps.max() <= 20                          # spread through the split
+    assert val_subset_ids(ids, 0) == ids and val_subset_ids(ids[:5], 200) == ids[:5]
