@@ -12,6 +12,14 @@ SAMPLE = Path(os.environ.get("KITTI_SAMPLE", REPO.parent / "shared" / "kitti_sam
 TRAINING_FIXTURES = {"small_run", "sample_classifier", "trained_run", "one_device_run", "fused", "weights", "fitted"}
 
 
+def native_bf16():
+    """Skip a bf16 agreement test where the CPU emulates bf16 (no AMX, no AVX-512 BF16): its kernels
+    round differently there, and `--precision auto` trains and infers in fp32 on such a CPU."""
+    from kitti.hardware import cpu_precision
+    if cpu_precision() != "bf16":
+        pytest.skip("this CPU emulates bf16 (no AMX or AVX-512 BF16): --precision auto uses fp32 here")
+
+
 def pytest_collection_modifyitems(items):
     for item in items:
         if TRAINING_FIXTURES & set(getattr(item, "fixturenames", ())):

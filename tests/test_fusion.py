@@ -302,4 +302,4 @@ def test_low_light_darkens_the_camera_and_leaves_the_lidar_boxes_alone(weights, 
     assert [r["gamma"] for r in study["rows"]] == [1.0, 1.5, 2.0, 3.0, 4.0, 6.0]
     assert study["lidar_detections_unchanged"] is True
     assert len({r["lidar_ap_moderate"] for r in study["rows"]}) == 1
-    assert (tmp_path / "dark" / "low_light.png").is_file() and (tmp_path / "dark" / "darken_6" / "000004.png").is_file()
+    assert (tmp_path / "dark" / "low_light.png").is_file() and (tmp_path / "dark" / "darken_6" / "000004.json").is_file()

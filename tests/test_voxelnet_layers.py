@@ -9,6 +9,7 @@ import tensorflow as tf
 from voxelnet_keras.layers import BatchNorm, ConvBNReLU, SparseConv3DBNReLU, _conv_nd, matmul_kernel_gradients_needed
 from voxelnet_keras.loss import voxelnet_loss
 from voxelnet_keras.config import load_config
+from conftest import native_bf16
 
 
 @pytest.mark.parametrize("shape,kernel,strides,padding", [((2, 7, 9, 11, 5), (3, 3, 3, 5, 4), (2, 1, 1), (1, 1, 1)),
@@ -162,7 +163,9 @@ def test_sparse_middle_layers_equal_dense(sample_root, frame):
 
 def test_sparse_middle_layers_agree_with_dense_in_bf16_at_paper_grid(sample_root):
     """At the paper grid in bf16 (inference): the folded grid the RPN reads, and the scores, agree
-    to bf16 rounding."""
+    to bf16 rounding (on a CPU that computes bf16: emulated, the mean grid differed by 1.7% of its
+    mean on a Skylake Xeon, 0.1% bounds it on AMX)."""
+    native_bf16()
     import keras
     from voxelnet_keras.columns import to_dense
     from voxelnet_keras.data import FrameSource
