@@ -4,6 +4,7 @@ import os
 import platform
 from pathlib import Path
 
+from kitti.hardware import cpu_model
 from kitti.io import write_text_atomic
 
 REPO = Path(__file__).resolve().parent
@@ -12,9 +13,7 @@ PAPER = {"voxelnet_ms": 253, "cnn_ms": 32, "epoch_hours": 4, "gpu": "Colab GPU (
 
 
 def machine():
-    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                  if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
-    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    return f"{cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def result_name(result):

@@ -74,7 +74,7 @@ def parse_args(argv=None):
     p.add_argument("--low-light-study", action="store_true", help="with --split: accuracy and AP against darkness")
     p.add_argument("--demo", action="store_true",
                    help="synthetic KITTI and two small models, made on first use and cached in .cache/demo (the first "
-                        "run trains both on the CPU: about 15 minutes on 2 cores; later runs take seconds); "
+                        "run trains both on the CPU: about 15 minutes on 2 cores with AMX, 40 on older ones; later runs take seconds); "
                         f"shows frame {DEMO_FRAME} unless --frame or --split says otherwise")
     p.add_argument("--demo-cache", metavar="DIR", type=out_folder,
                    help="where --demo keeps its data and models (default: .cache/demo in the clone; on Colab a "

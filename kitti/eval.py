@@ -371,13 +371,9 @@ def score_separation(gt_objects, det_objects):
                 free[hits[np.argmax(overlap[k, hits])]] = False
             (matched if len(hits) else false).append(d.score)
     m, f = np.array(matched), np.array(false)
-    if len(m) and len(f):
-        ranks = np.argsort(np.argsort(np.concatenate([m, f]), kind="stable"), kind="stable") + 1.0
-        values = np.concatenate([m, f])
-        for v in np.unique(values):                       # average ranks over ties
-            tied = values == v
-            ranks[tied] = ranks[tied].mean()
-        auroc = (ranks[:len(m)].sum() - len(m) * (len(m) + 1) / 2) / (len(m) * len(f))
+    if len(m) and len(f):         # per matched score: the false positives below it, ties counted half
+        f = np.sort(f)
+        auroc = float(np.mean(np.searchsorted(f, m, "left") + np.searchsorted(f, m, "right")) / (2 * len(f)))
     else:
         auroc = None
     median = lambda a: float(np.median(a)) if len(a) else None
