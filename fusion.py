@@ -23,10 +23,11 @@ warnings.filterwarnings("ignore", category=FutureWarning)      # torch.jit notic
 import numpy as np
 
 import kitti
-from drawing import draw_bev, draw_image
-from kitti.cli import command_parser, out_folder, positive_float, positive_int, probability, shard, take_shard
-from kitti.io import write_text_atomic
-from resnet_fastai.crops import crop_box
+from kitti.drawing import draw_bev, draw_image
+from kitti.geometry import crop_box, projected_box2d
+from kitti.cli import PRECISION_AUTO, command_parser, out_folder, positive_float, positive_int, probability, shard, take_shard
+from kitti.io import save_figure_atomic, write_text_atomic
+from tools.demo import CACHE as DEMO_CACHE, prepare_demo
 from voxelnet_keras.config import PRECISIONS, load_config, weights_config
 from voxelnet_keras.predict import STAGES as DETECTOR_STAGES
 
@@ -34,6 +35,7 @@ REPO = Path(__file__).resolve().parent
 DEFAULT_VOXELNET = Path("runs/voxelnet/voxelnet.weights.h5")
 DEFAULT_CLASSIFIER = Path("runs/classifier/classifier.pth")
 DEMO_FRAME = "000123"        # what --demo shows without --frame
+DARKNESS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)    # the low-light study's gammas
 DEFAULT_SCORE = "product"    # measured against "detector" on the sample frames and synthetic val (docs/deviations.md)
 MIN_CROP_PIXELS = 8          # a projected box narrower or lower than this is too small to classify
 STAGES = (*DETECTOR_STAGES, "project", "classify")
@@ -65,7 +67,7 @@ def parse_args(argv=None):
     p.add_argument("--score", choices=["detector", "product"], default=DEFAULT_SCORE,
                    help="the results' score: VoxelNet's, or VoxelNet's times the class probability")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
-                   help="compute precision of both networks; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
+                   help=f"compute precision of both networks; {PRECISION_AUTO}")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                    help="where the classifier runs: auto picks CUDA when torch sees a GPU")
     p.add_argument("--darken", type=positive_float, default=1.0, metavar="GAMMA",
@@ -73,15 +75,14 @@ def parse_args(argv=None):
     p.add_argument("--eval", action="store_true", help="with --split: score the fused results (OUT/eval.json)")
     p.add_argument("--low-light-study", action="store_true", help="with --split: accuracy and AP against darkness")
     p.add_argument("--demo", action="store_true",
-                   help="synthetic KITTI and two small models, made on first use and cached in .cache/demo (the first "
+                   help=f"synthetic KITTI and two small models, made on first use and cached in {DEMO_CACHE.relative_to(REPO)} (the first "
                         "run trains both on the CPU: about 15 minutes on 2 cores with AMX, 40 on older ones; later runs take seconds); "
                         f"shows frame {DEMO_FRAME} unless --frame or --split says otherwise")
     p.add_argument("--demo-cache", metavar="DIR", type=out_folder,
-                   help="where --demo keeps its data and models (default: .cache/demo in the clone; on Colab a "
-                        "Drive folder keeps them)")
+                   help=f"where --demo keeps its data and models (default: {DEMO_CACHE.relative_to(REPO)} in the clone; "
+                        "on Colab a Drive folder keeps them)")
     p.add_argument("--repeats", type=positive_int, default=1, help="run the frame N times (timing)")
     p.add_argument("--timing-json", help="write median ms per stage (after warm-up) here")
-    p.add_argument("--benchmarks-md", action="store_true", help="with --timing-json: add the figures to BENCHMARKS.md")
     args = p.parse_args(argv)
     if args.demo and not (args.frame or args.split):
         args.frame = DEMO_FRAME
@@ -127,50 +128,75 @@ class Fusion:
             raise UserError(str(err)) from None
 
     def run(self, data, frame_id, score_threshold=None, gamma=1.0):
-        """One frame -> (detections as dicts, timing in seconds by stage, the image)."""
+        """One frame through both networks: the detector's boxes, projected once, and a class for
+        each one the image shows large enough."""
         timing = {}
-        lidar, scores, _ = self.detector.detect_frame(data, frame_id, score_threshold, timing)
+        detections, points = self.detector.detect_frame(data, frame_id, score_threshold, timing)
         t = time.perf_counter()
         image = darken(data.image(frame_id), gamma)
-        detections, crops = project(lidar, scores, data.calib(frame_id), image)
+        crops, where = crops_to_classify(detections, image)
         timing["project"] = time.perf_counter() - t
         t = time.perf_counter()
+        probabilities = [None] * len(detections)
         if crops:
-            names, probs = self.classifier.predict(crops)
-            for det in detections:
-                if "crop" in det:
-                    i = det.pop("crop")
-                    det["class"], det["probability"] = names[i], float(probs[i].max())
-                    det["class_probabilities"] = dict(zip(self.classifier.classes, map(float, probs[i])))
+            _, probs = self.classifier.predict(crops)
+            for k, crop in enumerate(where):
+                if isinstance(crop, int):
+                    probabilities[k] = dict(zip(self.classifier.classes, map(float, probs[crop])))
         timing["classify"] = time.perf_counter() - t
-        return detections, timing, image
+        return FusedFrame(detections, probabilities, [None if isinstance(w, int) else w for w in where], image,
+                          points, timing)
 
 
-def project(lidar, scores, calib, image):
-    """LiDAR boxes -> detections (camera box, image-clipped 2D box, alpha, or why not) and the
-    image crops the classifier will see; detection["crop"] indexes that list."""
-    camera = kitti.lidar_to_camera_boxes(lidar, calib)
-    box2d = kitti.box2d_from_corners(kitti.box3d_corners(camera), calib, image.shape)
-    alpha = kitti.observation_angle(camera)
-    detections, crops = [], []
-    for k in range(len(lidar)):
-        det = {"lidar_box": lidar[k].tolist(), "camera_box": camera[k].tolist(), "alpha": float(alpha[k]),
-               "voxelnet_score": float(scores[k]), "box2d": None, "class": None, "probability": None,
-               "class_probabilities": None, "unclassified_reason": None}
-        b = box2d[k]
-        if np.isnan(b).any() or b[2] - b[0] < 1 or b[3] - b[1] < 1:
-            det["unclassified_reason"] = "outside the image"
+def crops_to_classify(detections, image):
+    """The image crops the classifier will see, and for each box the index of its crop or why it
+    has none."""
+    crops, where = [], []
+    for inside, box2d in zip(detections.in_image, detections.box2d):
+        crop = crop_box(image, box2d) if inside else None
+        if not inside:
+            where.append("outside the image")
+        elif crop is None or min(crop.shape[:2]) < MIN_CROP_PIXELS:
+            where.append(f"too small to classify ({'0x0' if crop is None else f'{crop.shape[1]}x{crop.shape[0]}'} px)")
         else:
-            det["box2d"] = b.tolist()
-            crop = crop_box(image, b)
-            if crop is None or min(crop.shape[:2]) < MIN_CROP_PIXELS:
-                size = "0x0" if crop is None else f"{crop.shape[1]}x{crop.shape[0]}"
-                det["unclassified_reason"] = f"too small to classify ({size} px)"
-            else:
-                det["crop"] = len(crops)
-                crops.append(crop)
-        detections.append(det)
-    return detections, crops
+            where.append(len(crops))
+            crops.append(crop)
+    return crops, where
+
+
+@dataclasses.dataclass(frozen=True)
+class FusedFrame:
+    """One frame fused: the detector's boxes, each box's class probabilities (None where it was not
+    classified, and then the reason), the image and the FOV points the pictures draw, the time of
+    each stage."""
+    detections: kitti.Detections
+    probabilities: list          # per box: {class: p} or None
+    unclassified_reasons: list   # per box: None, or why it has no class
+    image: np.ndarray
+    points: np.ndarray
+    timing: dict
+
+    def classes(self):
+        return [max(p, key=p.get) if p else None for p in self.probabilities]
+
+    def scores(self, rule=DEFAULT_SCORE):
+        """The results' score: the VoxelNet score ("detector"), or its product with the class
+        probability ("product"; an unclassified box keeps the detector's score)."""
+        probability = np.array([max(p.values()) if p and rule == "product" else 1.0 for p in self.probabilities])
+        return self.detections.score * probability
+
+    def objects(self, score=DEFAULT_SCORE):
+        """KITTI result lines: every box in the image; an unclassified one keeps type Object."""
+        return self.detections.objects([c or "Object" for c in self.classes()], self.scores(score))
+
+    def records(self):
+        """Per box, what the frame's JSON holds and the pictures draw."""
+        d, inside = self.detections, self.detections.in_image
+        return [{"lidar_box": d.lidar[k].tolist(), "camera_box": d.camera[k].tolist(), "alpha": float(d.alpha[k]),
+                 "voxelnet_score": float(d.score[k]), "box2d": d.box2d[k].tolist() if inside[k] else None,
+                 "class": c, "probability": None if p is None else max(p.values()), "class_probabilities": p,
+                 "unclassified_reason": r}
+                for k, (c, p, r) in enumerate(zip(self.classes(), self.probabilities, self.unclassified_reasons))]
 
 
 def share_gpu():
@@ -178,26 +204,6 @@ def share_gpu():
     from voxelnet_keras.backend import tf
     for gpu in tf.config.list_physical_devices("GPU"):
         tf.config.experimental.set_memory_growth(gpu, True)
-
-
-def fused_score(detection, rule):
-    """The results file's score: the VoxelNet score ("detector"), or its product with the class
-    probability ("product"; an unclassified detection keeps the detector's score)."""
-    if rule == "product" and detection["probability"] is not None:
-        return detection["voxelnet_score"] * detection["probability"]
-    return detection["voxelnet_score"]
-
-
-def to_objects(detections, score=DEFAULT_SCORE):
-    """KITTI result lines: every detection with a 2D box; unclassified ones keep type Object."""
-    objects = []
-    for d in detections:
-        if d["box2d"] is None:
-            continue
-        x, y, z, h, w, l, ry = d["camera_box"]
-        objects.append(kitti.Object3D(d["class"] or "Object", 0.0, 0, d["alpha"], tuple(d["box2d"]), h, w, l, x, y, z,
-                                      ry, fused_score(d, score)))
-    return objects
 
 
 def print_table(frame_id, detections, timing):
@@ -221,31 +227,31 @@ class FrameOptions:
     """What the frame loop takes of the command line."""
     score_threshold: float | None = None     # VoxelNet's; None: the config's
     darken: float = 1.0                      # camera gamma before classification
-    score: str = DEFAULT_SCORE               # the results' score rule (fused_score)
+    score: str = DEFAULT_SCORE               # the results' score rule (FusedFrame.scores)
     show_gt: bool = False                    # draw the labels too
 
 
 def fuse_frame(fusion, data, frame_id, out, options, quiet=False):
-    detections, timing, image = fusion.run(data, frame_id, options.score_threshold, options.darken)
-    kitti.write_labels(out / f"{frame_id}.txt", to_objects(detections, options.score))
+    """One frame fused into OUT: its KITTI results, its JSON, and (unless quiet) the two pictures and
+    the table. Returns the FusedFrame."""
+    fused = fusion.run(data, frame_id, options.score_threshold, options.darken)
+    records = fused.records()
+    kitti.write_labels(out / f"{frame_id}.txt", fused.objects(options.score))
     write_text_atomic(out / f"{frame_id}.json", json.dumps({"frame": frame_id, "darken": options.darken,
-                                                            "detections": detections}, indent=2))
+                                                            "detections": records}, indent=2))
     if not quiet:
         calib = data.calib(frame_id)
         truth = data.labels(frame_id) if options.show_gt and data.has_labels(frame_id) else ()
-        draw_image(image, detections, calib, out / f"{frame_id}.png", truth)
-        points = data.velodyne(frame_id)
-        points = points[kitti.fov_mask(points, calib, image.shape)]
-        draw_bev(points, detections, fusion.config, out / f"{frame_id}_bev.png", calib, image.shape, truth)
-        print_table(frame_id, detections, timing)
-    return detections, timing
+        draw_image(fused.image, records, calib, out / f"{frame_id}.png", truth)
+        draw_bev(fused.points, records, fusion.config, out / f"{frame_id}_bev.png", calib, fused.image.shape, truth)
+        print_table(frame_id, records, fused.timing)
+    return fused
 
 
 def ground_truth_accuracy(fusion, data, ids, gamma=1.0, boxes="labels"):
     """The classifier alone on the labelled objects of its classes, darkened by gamma: cropped by
     their labelled 2D boxes (what it was trained on) or by their projected 3D boxes (what it sees
     at fusion time, from VoxelNet)."""
-    from resnet_fastai.crops import projected_box2d
     crops, truth = [], []
     for frame in ids:
         image = darken(data.image(frame), gamma)
@@ -269,14 +275,54 @@ def evaluate_split(data, ids, out):
             "class_recall_moderate": class_recall(gts, dets)}
 
 
+def low_light_study(fusion, data, ids, out, options):
+    """`--low-light-study`: the split fused at each darkness into OUT/darken_<gamma>; the classifier's
+    accuracy on the labelled and on the projected boxes, and the fused and LiDAR AP, against darkness,
+    with the LiDAR detections unchanged (paper 1.5: "even in low-light situations, the LiDAR would still
+    be able to perform object detection")."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = []
+    for gamma in DARKNESS:
+        sub = out / f"darken_{gamma:g}"
+        sub.mkdir(parents=True, exist_ok=True)
+        dark = dataclasses.replace(options, darken=gamma)
+        boxes = [fuse_frame(fusion, data, frame, sub, dark, quiet=True).detections.lidar.tolist() for frame in ids]
+        scores = evaluate_split(data, ids, sub)
+        rows.append({"gamma": gamma, "classification_accuracy": ground_truth_accuracy(fusion, data, ids, gamma),
+                     "classification_accuracy_projected": ground_truth_accuracy(fusion, data, ids, gamma, "projected"),
+                     "fused_ap_moderate": float(np.mean([scores["official"]["r40"][c]["bbox"][1]
+                                                         for c in ("Car", "Pedestrian", "Cyclist")])),
+                     "lidar_ap_moderate": scores["paper"]["r40"]["All"]["bev"][1],
+                     "lidar_boxes": boxes})
+    unchanged = all(r["lidar_boxes"] == rows[0]["lidar_boxes"] for r in rows)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    g = [r["gamma"] for r in rows]
+    ax.plot(g, [r["classification_accuracy"] for r in rows], "o-", label="classifier accuracy (GT boxes)")
+    ax.plot(g, [r["fused_ap_moderate"] / 100 for r in rows], "s-", label="fused AP, moderate (official, mean)")
+    ax.plot(g, [r["lidar_ap_moderate"] / 100 for r in rows], "^--", label="LiDAR AP, moderate (paper protocol)")
+    ax.set_xlabel("darkness gamma (pixel ** gamma)"), ax.set_ylim(0, 1.05), ax.legend(fontsize=8)
+    ax.set_title("Low light: the camera fades, the LiDAR does not")
+    save_figure_atomic(fig, out / "low_light.png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    summary = {"rows": [{k: v for k, v in r.items() if k != "lidar_boxes"} for r in rows],
+               "lidar_detections_unchanged": unchanged}
+    write_text_atomic(out / "low_light.json", json.dumps(summary, indent=2))
+    for r in summary["rows"]:
+        print(f"gamma {r['gamma']:>4}: accuracy {r['classification_accuracy']:.3f} (projected boxes "
+              f"{r['classification_accuracy_projected']:.3f}), fused AP {r['fused_ap_moderate']:.2f}, "
+              f"LiDAR AP {r['lidar_ap_moderate']:.2f}")
+    print(f"LiDAR detections unchanged across darkness: {unchanged}")
+
+
 def main(argv=None):
     args = parse_args(argv)
     try:
         if args.frame:
             kitti.check_frame_id(args.frame)
         if args.demo:
-            from demo import prepare_demo
-            paths = prepare_demo(*([args.demo_cache] if args.demo_cache else []))
+            paths = prepare_demo(args.demo_cache or DEMO_CACHE)
             args.data_root, args.voxelnet_weights, args.classifier_weights = (
                 str(paths["data_root"]), str(paths["voxelnet"]), str(paths["classifier"]))
         try:
@@ -292,16 +338,7 @@ def main(argv=None):
         out.mkdir(parents=True, exist_ok=True)
         options = FrameOptions(args.score_threshold, args.darken, args.score, args.show_gt)
         if args.low_light_study:
-            from low_light import low_light_study
-
-            def at_darkness(gamma, sub):
-                """The split fused with the camera darkened to `gamma` into `sub`: LiDAR boxes, scores, accuracies."""
-                dark = dataclasses.replace(options, darken=gamma)
-                boxes = [[d["lidar_box"] for d in fuse_frame(fusion, data, frame, sub, dark, quiet=True)[0]]
-                         for frame in ids]
-                return (boxes, evaluate_split(data, ids, sub), ground_truth_accuracy(fusion, data, ids, gamma),
-                        ground_truth_accuracy(fusion, data, ids, gamma, "projected"))
-            return low_light_study(at_darkness, out) or 0
+            return low_light_study(fusion, data, ids, out, options) or 0
         runs = []
         iterator = ids
         if len(ids) > 1:
@@ -309,7 +346,7 @@ def main(argv=None):
             iterator = tqdm(ids, desc="fusion", unit="frame")
         for frame in iterator:
             for _ in range(args.repeats):
-                runs.append(fuse_frame(fusion, data, frame, out, options, quiet=len(ids) > 1)[1])
+                runs.append(fuse_frame(fusion, data, frame, out, options, quiet=len(ids) > 1).timing)
         if args.eval and args.split:
             scores = evaluate_split(data, ids, out)
             scores["classifier_accuracy"] = {b: ground_truth_accuracy(fusion, data, ids, boxes=b)
@@ -327,9 +364,6 @@ def main(argv=None):
             ms["total"] = float(sum(ms.values()))
             write_text_atomic(args.timing_json, json.dumps({"command": "fusion", "precision": fusion.precision,
                                                             "ms": ms, "runs": len(warm)}, indent=2))
-            if args.benchmarks_md:
-                from benchmarks import update_benchmarks_md
-                update_benchmarks_md(args.timing_json)
         print(f"outputs in {out}/")
         return 0
     except (UserError, ValueError, FileNotFoundError) as err:   # KittiFormatError is a ValueError

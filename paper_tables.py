@@ -84,8 +84,8 @@ def voxelnet_table(run, data, ids, out):
         totals = []
         for frame in tqdm(todo, desc="VoxelNet", unit="frame"):
             timing = {}
-            _, _, objects = detector.detect_frame(data, frame, timing=timing)
-            kitti.write_labels(results / f"{frame}.txt", objects)
+            detections, _ = detector.detect_frame(data, frame, timing=timing)
+            kitti.write_labels(results / f"{frame}.txt", detections.objects())
             totals.append(sum(timing.values()))
         write_text_atomic(timing_path, json.dumps({"ms": 1000 * float(np.median(totals[1:] or totals))}))
     from kitti.eval import evaluate_frames
@@ -108,14 +108,13 @@ def classifier_tables(run):
 
 def fused_ap(voxelnet_run, classifier_run, data, ids, out, device="auto"):
     """Fuse the split (unless done) and score it: official per class and paper protocol."""
-    from fusion import Fusion, evaluate_split, to_objects
+    from fusion import Fusion, evaluate_split
     fused = out / "fused_results" / weights_key(voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth")
     todo = frames_to_do(fused, ids)
     if todo:
         fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, device=device)
         for frame in tqdm(todo, desc="fusion", unit="frame"):
-            detections, _, _ = fusion.run(data, frame)
-            kitti.write_labels(fused / f"{frame}.txt", to_objects(detections))
+            kitti.write_labels(fused / f"{frame}.txt", fusion.run(data, frame).objects())
     scores = evaluate_split(data, ids, fused)
     return {"official_r40_moderate": {c: scores["official"]["r40"][c]["3d"][1] for c in ("Car", "Pedestrian", "Cyclist")},
             "official_r40_moderate_bbox": {c: scores["official"]["r40"][c]["bbox"][1]

@@ -69,14 +69,7 @@ class Calibration:
         uvw = self._affine(self.P2, points)
         return uvw[:, :2] / uvw[:, 2:3]
 
-    def velo_to_image(self, points):
-        return self.rect_to_image(self.velo_to_rect(points))
-
     def velo_to_image_homogeneous(self, points):
         """(N, 3) [u w, v w, w] of LiDAR points, w the depth along image_2's optical axis: one
-        3 x 4 product (P2 R0 Tr_velo_to_cam) for what velo_to_rect, rect_depth and rect_to_image do."""
+        3 x 4 product (P2 R0 Tr_velo_to_cam) for what velo_to_rect and rect_to_image do, with the depth kept."""
         return self._affine(self.P2 @ self.velo_to_rect_4x4, points)
-
-    def rect_depth(self, points):
-        """Depth along the image_2 optical axis (the third row of P2), for in-front tests."""
-        return self._affine(self.P2[2:3], points)[:, 0]

@@ -4,6 +4,11 @@ import argparse
 import sys
 
 
+# what `--precision auto` means, said once for every command's help (the rule: kitti.hardware)
+PRECISION_AUTO = ("auto: bf16 on a GPU that has it, fp16 with loss scaling on an older one; on a CPU bf16 where it "
+                  "computes bf16 natively (AMX, AVX-512 BF16), else fp32")
+
+
 class _Formatter(argparse.RawDescriptionHelpFormatter):
     """Each option's default after its help, once: not where the help already says it, nor for a
     required option, a flag, or an option without one."""

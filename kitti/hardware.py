@@ -7,21 +7,25 @@ from pathlib import Path
 NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
-def cpu_flags(cpuinfo="/proc/cpuinfo"):
-    """The CPU's feature flags; empty where the system does not list them (macOS, Windows)."""
+def cpu_fields(cpuinfo="/proc/cpuinfo"):
+    """The first processor's fields of /proc/cpuinfo ({} where the system has none: macOS, Windows)."""
     path = Path(cpuinfo)
-    if not path.is_file():
-        return frozenset()
-    for line in path.read_text(errors="replace").splitlines():
-        if line.startswith("flags"):
-            return frozenset(line.split(":", 1)[1].split())
-    return frozenset()
+    fields = {}
+    for line in (path.read_text(errors="replace").splitlines() if path.is_file() else []):
+        if not line.strip():
+            break                                   # the first processor's block ends here
+        key, _, value = line.partition(":")
+        fields[key.strip()] = value.strip()
+    return fields
+
+
+def cpu_flags(cpuinfo="/proc/cpuinfo"):
+    """The CPU's feature flags; empty where the system does not list them."""
+    return frozenset(cpu_fields(cpuinfo).get("flags", "").split())
 
 
 def cpu_model(cpuinfo="/proc/cpuinfo"):
-    path = Path(cpuinfo)
-    lines = path.read_text(errors="replace").splitlines() if path.is_file() else []
-    return next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), "unknown CPU")
+    return cpu_fields(cpuinfo).get("model name", "unknown CPU")
 
 
 def cpu_precision(flags=None):
@@ -40,5 +44,7 @@ SHOWN_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")    # wh
 
 def cpu_summary():
     """The CPU's model and the flags that decide its matrix-product speed, for a benchmark's record."""
-    flags = cpu_flags()
-    return {"model": cpu_model(), "flags": [f for f in SHOWN_FLAGS if f in flags], "auto_precision": cpu_precision(flags)}
+    fields = cpu_fields()
+    flags = frozenset(fields.get("flags", "").split())
+    return {"model": fields.get("model name", "unknown CPU"), "flags": [f for f in SHOWN_FLAGS if f in flags],
+            "auto_precision": cpu_precision(flags)}

@@ -112,26 +112,10 @@ def bev_iou(rects_a, rects_b):
     return bev_iou_pairs(ra[i], rb[j]).reshape(len(ra), len(rb))
 
 
-def iou_3d(rects_a, z_a, rects_b, z_b):
-    """(N, M) 3D IoU: BEV rectangles with vertical extents z (N, 2) = [bottom, top]."""
-    ra = np.asarray(rects_a, dtype=np.float64).reshape(-1, 5)
-    rb = np.asarray(rects_b, dtype=np.float64).reshape(-1, 5)
-    za = np.asarray(z_a, dtype=np.float64).reshape(-1, 2)
-    zb = np.asarray(z_b, dtype=np.float64).reshape(-1, 2)
-    i, j = _all_pairs(len(ra), len(rb))
-    return iou_3d_pairs(ra[i], za[i], rb[j], zb[j]).reshape(len(ra), len(rb))
-
-
 def camera_vertical_extent(boxes):
     """[bottom, top] heights of camera boxes (camera y points down; y is the bottom face)."""
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
     return np.column_stack([-boxes[:, 1], -boxes[:, 1] + boxes[:, 3]])
-
-
-def camera_boxes_iou_3d(a, b):
-    """(N, M) 3D IoU of KITTI camera boxes [x, y, z, h, w, l, ry]."""
-    from .geometry import camera_bev_rects
-    return iou_3d(camera_bev_rects(a), camera_vertical_extent(a), camera_bev_rects(b), camera_vertical_extent(b))
 
 
 def box2d_iou_pairs(a, b, criterion=-1):
@@ -146,10 +130,3 @@ def box2d_iou_pairs(a, b, criterion=-1):
     denom = area_a if criterion == 0 else area_a + area_b - inter
     return inter / np.maximum(denom, EPS)
 
-
-def box2d_iou(a, b, criterion=-1):
-    """(N, M) IoU of image boxes x1, y1, x2, y2; criterion 0 divides by a's area (KITTI's)."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
-    i, j = _all_pairs(len(a), len(b))
-    return box2d_iou_pairs(a[i], b[j], criterion).reshape(len(a), len(b))

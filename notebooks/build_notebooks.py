@@ -65,7 +65,8 @@ NOTEBOOKS = {
         SETUP, PARAMS,
         '''CACHE = os.path.join(WORK, "demo")     # on Drive: the trained demo survives the VM
 if SMOKE:   # the smoke test's own small runs (notebooks 01-03) stand in for the demo's 15-minute training
-    import json, demo, kitti
+    import json, kitti
+    from tools import demo
     frame = kitti.Dataset(DATA_ROOT).ids(SPLIT_VAL)[0]
     os.makedirs(CACHE, exist_ok=True)
     json.dump({"data_root": DATA_ROOT, "voxelnet": os.path.join(WORK, "voxelnet", "voxelnet.weights.h5"),

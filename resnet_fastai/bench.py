@@ -13,7 +13,7 @@ from kitti.io import write_text_atomic
 def main(argv=None):
     from kitti.cli import command_parser, positive_int
     p = command_parser("python -m resnet_fastai.bench",
-                       "Benchmark the classifier's forward pass: milliseconds per crop, written to --json.",
+                       "Benchmark the classifier's forward pass: milliseconds per crop, written to --json (python -m tools.benchmarks adds it to docs/benchmarks.md).",
                        "python -m resnet_fastai.bench --arch resnet101 --json bench.json")
     p.add_argument("--arch", default="resnet101", help="torchvision ResNet")
     p.add_argument("--batch-size", type=positive_int, default=16, help="crops per batch")
@@ -52,8 +52,7 @@ def main(argv=None):
               "threads": torch.get_num_threads()}
     write_text_atomic(args.json, json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
-    from benchmarks import update_benchmarks_md
-    update_benchmarks_md(args.json)
+    print(f"to add it to docs/benchmarks.md: python -m tools.benchmarks {args.json}")
 
 
 if __name__ == "__main__":

@@ -10,28 +10,12 @@ from pathlib import Path
 import numpy as np
 
 import kitti
+from kitti.geometry import crop_box, projected_box2d
 from kitti.io import write_csv_atomic, write_png_atomic
 
 from . import CLASSES
 
 MANIFEST_FIELDS = ["path", "frame", "index", "class", "x1", "y1", "x2", "y2", "truncation", "occlusion"]
-
-
-def crop_box(image, box2d):
-    """The pixels of a 2D box (x1, y1, x2, y2), outward to whole pixels, inside the image;
-    None when nothing is left."""
-    h, w = image.shape[:2]
-    x1, y1 = max(int(np.floor(box2d[0])), 0), max(int(np.floor(box2d[1])), 0)
-    x2, y2 = min(int(np.ceil(box2d[2])), w), min(int(np.ceil(box2d[3])), h)
-    if x2 - x1 < 1 or y2 - y1 < 1:
-        return None
-    return image[y1:y2, x1:x2]
-
-
-def projected_box2d(obj, calib, image_shape):
-    """The 2D box of the label's 3D box projected through the calibration (what the classifier
-    sees at fusion time, where the boxes come from VoxelNet), instead of the labelled 2D box."""
-    return tuple(kitti.box2d_from_corners(kitti.box3d_corners(np.array([obj.box3d])), calib, image_shape)[0])
 
 
 def collect(data, ids, boxes="labels", progress=True):

@@ -31,7 +31,7 @@ def frozen_graph(model, batch_size, size, dtype):
     """The model traced at (batch_size, 3, size, size), channels-last, frozen (BatchNorm folded
     into the convolutions) and run by oneDNN's graph fuser, under autocast to `dtype` if given:
     the CPU path (ResNet-101 at 224 px, batches of 16: 10 ms per crop in bf16 against 20 eager;
-    BENCHMARKS.md)."""
+    docs/benchmarks.md)."""
     import warnings
     import torch
     torch.jit.enable_onednn_fusion(True)
@@ -52,7 +52,7 @@ class Classifier:
 
     def __init__(self, model, classes, presize, size, batch_size=16, precision="fp32", frozen=True):
         import torch
-        # channels-last halves the CPU time of oneDNN's convolutions (measured: BENCHMARKS.md)
+        # channels-last halves the CPU time of oneDNN's convolutions (measured: docs/benchmarks.md)
         self.model, self.classes = model.eval().to(memory_format=torch.channels_last), list(classes)
         self.precision = resolve_precision(precision, next(model.parameters()).device.type)
         self.presize, self.size, self.batch_size = presize, size, batch_size

@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from kitti.cli import command_parser, count, fail, out_folder, positive_int
+from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int
 from kitti.io import write_atomic, write_csv_atomic, write_text_atomic
 from kitti.runs import prepare_run_dir
 
@@ -54,7 +54,7 @@ def parse_args(argv=None):
                    help="deterministic cuDNN (fastai's set_seed(reproducible=True)); slower on a GPU")
     p.add_argument("--workers", type=count, help="DataLoader worker processes (default: fastai's, one per CPU core)")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="auto",
-                   help="mixed precision to train in; auto: bf16 on a GPU that has it, fp16 on an older one, bf16 on a CPU that computes it natively (AMX, AVX-512 BF16), else fp32")
+                   help=f"mixed precision to train in; {PRECISION_AUTO}")
     p.add_argument("--presize", type=positive_int, default=460, help="item resize (paper: 460)")
     p.add_argument("--size", type=positive_int, default=224, help="final crop after augmentation (paper: 224)")
     p.add_argument("--lr-find-iters", type=positive_int, default=100, help="mini-batches of each lr_find (fastai: 100)")

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import kitti
-from resnet_fastai.crops import balance, collect, crop_box, make_crops
+from kitti.geometry import crop_box
+from resnet_fastai.crops import balance, collect, make_crops
 from resnet_fastai.metrics import classification_metrics
 from conftest import native_bf16
 
@@ -39,6 +40,7 @@ def test_crop_pixels_are_the_box():
     assert crop_box(image, (300, 10, 320, 20)) is None
 
 
+@pytest.mark.slow
 def test_balancing_is_seeded(synth_root):
     found, _ = collect(kitti.Dataset(synth_root), kitti.Dataset(synth_root).ids("all"), progress=False)
     a, b, c = balance(found, 3, 0), balance(found, 3, 0), balance(found, 3, 1)
@@ -60,6 +62,7 @@ def test_metrics_against_hand_computation():
     assert m["per_class_accuracy"] == pytest.approx({"a": 0.8, "b": 0.6, "c": 1.0})
 
 
+@pytest.mark.slow
 def test_dataloaders_carry_exactly_the_presizing_transforms(digits_folder):
     from fastai.vision.all import AffineCoordTfm, Normalize, Resize, imagenet_stats
     from resnet_fastai.recipe import dataloaders
@@ -166,6 +169,7 @@ def test_resnet_fastai_never_imports_tensorflow():
     assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
 
 
+@pytest.mark.slow
 def test_kill_9_then_resume_continues_the_one_cycle(digits_folder, tmp_path):
     import signal
     import time
@@ -221,7 +225,7 @@ def test_device_is_cuda_only_where_torch_sees_a_gpu(trained_run):
 def test_projected_crops_are_the_3d_labels_projected_and_a_short_class_warns(sample_root, tmp_path, capsys):
     """--boxes projected cuts what fusion cuts (the 3D box projected, wider than the tight label
     box for pedestrians); a class with fewer objects than --per-class is named in a warning."""
-    from resnet_fastai.crops import projected_box2d
+    from kitti.geometry import projected_box2d
     data = kitti.Dataset(sample_root)
     rows, counts = make_crops(sample_root, "sample", tmp_path / "projected", per_class=3, progress=False,
                               boxes="projected")

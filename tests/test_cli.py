@@ -10,7 +10,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 COMMANDS = {"python fusion.py": ["fusion.py"], "python paper_tables.py": ["paper_tables.py"],
-            "python gpu_check.py": ["gpu_check.py"], "python -m kitti.eval": ["-m", "kitti.eval"],
+            "python -m tools.gpu_check": ["-m", "tools.gpu_check"],
+            "python -m tools.benchmarks": ["-m", "tools.benchmarks"], "python -m kitti.eval": ["-m", "kitti.eval"],
             "python -m kitti.synth": ["-m", "kitti.synth"],
             "python -m voxelnet_keras.train": ["-m", "voxelnet_keras.train"],
             "python -m voxelnet_keras.predict": ["-m", "voxelnet_keras.predict"],
@@ -48,7 +49,7 @@ def option_helps(text):
     return {k: " ".join(v.split()) for k, v in blocks.items()}
 
 
-PRECISION_COMMANDS = {"python fusion.py", "python gpu_check.py", "python -m voxelnet_keras.train",
+PRECISION_COMMANDS = {"python fusion.py", "python -m tools.gpu_check", "python -m voxelnet_keras.train",
                       "python -m voxelnet_keras.predict", "python -m voxelnet_keras.bench",
                       "python -m resnet_fastai.train", "python -m resnet_fastai.bench"}
 
@@ -208,13 +209,18 @@ BAD_VALUES = [   # values of the wrong kind or outside their range, refused befo
     ("classifier: --out a file", ["-m", "resnet_fastai.train", "--crops", "{bad}/crops", "--out", "{bad}/afile"], "is a file"),
     ("classifier bench: --batch-size 0", ["-m", "resnet_fastai.bench", "--batch-size", "0", "--json", "{out}/b.json"],
      "must be at least 1"),
+    ("benchmarks: not a result", ["-m", "tools.benchmarks", "{bad}/typo.json"], "not a benchmark result"),
+    ("benchmarks: not JSON", ["-m", "tools.benchmarks", "{bad}/broken.json"], "not JSON"),
     ("paper tables: --out a file", ["paper_tables.py", "--voxelnet-run", "{bad}/v", "--classifier-run", "{bad}/c",
                                     "--data-root", "{sample}", "--split", "sample", "--out", "{bad}/afile"], "is a file"),
 ]
 USER_ERRORS += BAD_VALUES
+# these start TensorFlow before they can tell (about 23 s each on a 2-core CPU): in the slow set
+STARTS_TENSORFLOW = {"train: batch and accumulation", "train: multiworker without TF_CONFIG", "bench: no data root"}
 
 
-@pytest.mark.parametrize("case, args, needle", USER_ERRORS, ids=[c[0] for c in USER_ERRORS])
+@pytest.mark.parametrize("case, args, needle", [
+    pytest.param(*c, id=c[0], marks=[pytest.mark.slow] if c[0] in STARTS_TENSORFLOW else []) for c in USER_ERRORS])
 def test_user_errors_are_one_line_exit_2_and_write_nothing(case, args, needle, bad, sample_root, tmp_path):
     out = tmp_path / "out"
     proc = run([a.format(bad=bad, sample=sample_root, out=out) for a in args])
@@ -225,10 +231,21 @@ def test_user_errors_are_one_line_exit_2_and_write_nothing(case, args, needle, b
 
 
 def test_benchmark_results_are_named_by_the_config_stem():
-    from benchmarks import result_name
+    from tools.benchmarks import result_name
     bench = {"command": "voxelnet_keras.bench", "precision": "bf16", "middle": "sparse"}
-    assert result_name({**bench, "config": "paper"}) == "voxelnet_keras_paper_bf16_sparse"    # a file in benchmarks/
-    # a config given as a path is named by its stem: no folders made under benchmarks/
+    assert result_name({**bench, "config": "paper"}) == "voxelnet_keras_paper_bf16_sparse"    # a file in docs/benchmarks/
+    # a config given as a path is named by its stem: no folders made under docs/benchmarks/
     assert result_name({**bench, "config": "/home/me/configs/wide.json"}) == "voxelnet_keras_wide_bf16_sparse"
     assert result_name({"command": "resnet_fastai.bench", "arch": "resnet101", "precision": "fp32"}) \
         == "resnet_fastai_resnet101_fp32"
+
+
+def test_benchmark_results_are_filed_once_and_rendered(tmp_path):
+    """tools.benchmarks files each result under its name (a rerun replaces its row) and renders the report."""
+    result = tmp_path / "fusion.json"
+    for total in (120.0, 95.5):
+        result.write_text(json.dumps({"command": "fusion", "precision": "fp32", "ms": {"network": total, "total": total}}))
+        assert run(["-m", "tools.benchmarks", str(result), "--docs", str(tmp_path / "docs")]).returncode == 0
+    assert [p.name for p in (tmp_path / "docs" / "benchmarks").iterdir()] == ["fusion_fp32.json"]
+    report = (tmp_path / "docs" / "benchmarks.md").read_text()
+    assert "| total | 95.5 |" in report and "120.0" not in report and "Machine: " in report

@@ -99,6 +99,7 @@ def test_multiworker_two_processes_agree_and_equal_one_device(sample_root, two_f
     assert_same_step(tmp_path / "run", one_device_run)                   # written by the chief only
 
 
+@pytest.mark.slow
 def test_classifier_ddp_on_two_processes(digits_folder, tmp_path):
     """torchrun, 2 processes, gloo (fastai's distrib_ctx): each trains on half of every epoch,
     DDP keeps their weights equal, rank 0 alone writes the run. Without GPUs BatchNorm keeps

@@ -206,6 +206,7 @@ def test_vectorised_equals_devkit_loops(seed):
                         assert result[key][cls]["aos"][diff] == pytest.approx(ke.average_precision(aos, points), abs=1e-3)
 
 
+@pytest.mark.slow
 def test_cli_json_and_curves(sample_root, tmp_path):
     # Ground truth against itself: every metric agrees (all overlaps are 1). Six frames hold
     # too few objects to fill the 41-point curve, so AP is low (see the test above).

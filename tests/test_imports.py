@@ -35,7 +35,7 @@ def reached(package, module):
 
 
 def test_inference_imports_no_training_module():
-    training = {"train", "data", "targets", "augment", "loss", "distribute"}
+    training = {"train", "trainer", "data", "targets", "augment", "loss", "distribute"}
     for module in ("predict", "postprocess", "model"):
         assert not reached("voxelnet_keras", module) & training, module
     assert not reached("resnet_fastai", "inference") & {"train", "distributed", "crops"}   # recipe: shared by design
@@ -50,3 +50,21 @@ def test_the_ground_floor_and_the_two_frameworks_stay_apart():
         assert not top(path) & {"torch", "torchvision", "fastai", "resnet_fastai"}, path.name
     for path in (REPO / "resnet_fastai").glob("*.py"):
         assert not top(path) & {"tensorflow", "keras", "voxelnet_keras"}, path.name
+
+
+def test_the_root_holds_the_design_card_and_nothing_else():
+    """The card's entries, the paper's tables, the ground floor, the docs and one folder of tools."""
+    import subprocess
+    tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
+    assert {path.split("/")[0] for path in tracked} == {
+        "README.md", "requirements.txt", "voxelnet_keras", "resnet_fastai", "notebooks", "fusion.py", "tests",
+        "paper_tables.py", "kitti", "docs", "tools", ".ci", ".gitignore", "pytest.ini"}
+
+
+def test_only_the_top_imports_the_tools_and_nothing_imports_the_top():
+    """fusion.py takes the demo's preparation from tools/; no package imports a tool, fusion or the tables."""
+    top = {"tools", "fusion", "paper_tables"}
+    for package in ("kitti", "voxelnet_keras", "resnet_fastai"):
+        for path in (REPO / package).glob("*.py"):
+            assert not {n.split(".")[0] for n in imported(path)} & top, path
+    assert {n.split(".")[0] for n in imported(REPO / "fusion.py")} & top == {"tools"}

@@ -2,7 +2,26 @@
 import numpy as np
 import pytest
 
-from kitti.iou import bev_iou, box2d_iou, camera_boxes_iou_3d, iou_3d
+from kitti.geometry import camera_bev_rects
+from kitti.iou import _all_pairs, bev_iou, box2d_iou_pairs, camera_vertical_extent, iou_3d_pairs
+
+
+def iou_3d(rects_a, z_a, rects_b, z_b):
+    """(N, M) 3D IoU from the pairwise one, for the checks below."""
+    ra, rb = np.asarray(rects_a, float).reshape(-1, 5), np.asarray(rects_b, float).reshape(-1, 5)
+    za, zb = np.asarray(z_a, float).reshape(-1, 2), np.asarray(z_b, float).reshape(-1, 2)
+    i, j = _all_pairs(len(ra), len(rb))
+    return iou_3d_pairs(ra[i], za[i], rb[j], zb[j]).reshape(len(ra), len(rb))
+
+
+def camera_boxes_iou_3d(a, b):
+    return iou_3d(camera_bev_rects(a), camera_vertical_extent(a), camera_bev_rects(b), camera_vertical_extent(b))
+
+
+def box2d_iou(a, b, criterion=-1):
+    a, b = np.asarray(a, float).reshape(-1, 4), np.asarray(b, float).reshape(-1, 4)
+    i, j = _all_pairs(len(a), len(b))
+    return box2d_iou_pairs(a[i], b[j], criterion).reshape(len(a), len(b))
 
 
 def test_identical_disjoint_nested_rotated():

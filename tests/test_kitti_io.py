@@ -188,6 +188,7 @@ def test_calibration_singular_transform(sample_root, tmp_path):
         kitti.Calibration.from_file(path)
 
 
+@pytest.mark.slow
 def test_tests_skip_without_the_sample_frames_except_in_ci(tmp_path):
     """Someone who cloned the repository without ../shared/kitti_sample gets skips naming
     KITTI_SAMPLE; CI (CI=true) gets a failure, so the frames cannot silently go missing there."""

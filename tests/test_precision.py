@@ -15,3 +15,12 @@ def test_the_precision_rule_on_a_cpu_reads_its_flags(tmp_path):
         answers[name] = cpu_precision(cpu_flags(tmp_path / name))
     assert answers == {"epyc": "fp32", "sapphire": "bf16", "cooper": "bf16", "skylake": "fp32"}
     assert cpu_precision(cpu_flags(tmp_path / "missing")) == "fp32"
+
+
+def test_cpu_fields_are_the_first_processors(tmp_path):
+    from kitti.hardware import cpu_flags, cpu_model
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nmodel name\t: Intel(R) Xeon(R) Platinum 8480C\nflags\t\t: fpu avx2 amx_bf16\n\n"
+                    "processor\t: 1\nmodel name\t: other\nflags\t\t: fpu\n")
+    assert cpu_model(info) == "Intel(R) Xeon(R) Platinum 8480C" and cpu_flags(info) == {"fpu", "avx2", "amx_bf16"}
+    assert cpu_model(tmp_path / "none") == "unknown CPU" and cpu_flags(tmp_path / "none") == frozenset()

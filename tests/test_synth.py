@@ -2,6 +2,7 @@
 import hashlib
 
 import numpy as np
+import pytest
 
 import kitti
 from kitti import synth
@@ -52,12 +53,13 @@ def test_geometry_like_real_frames(synth_root):
         for obj, box in zip(objects, kitti.camera_to_lidar_boxes(boxes, calib)):
             if obj.occlusion == 0:
                 mask = kitti.points_in_lidar_boxes(points, box[None])[:, 0] & kitti.fov_mask(points, calib, image.shape)
-                uv = calib.velo_to_image(points[mask, :3])
+                uv = calib.rect_to_image(calib.velo_to_rect(points[mask, :3]))
                 x1, y1, x2, y2 = obj.box2d
                 assert np.all((uv[:, 0] >= x1 - 1) & (uv[:, 0] <= x2 + 1) & (uv[:, 1] >= y1 - 1) & (uv[:, 1] <= y2 + 1))
     assert with_points >= 0.8 * near_unoccluded and near_unoccluded > 10
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_in_one_process_or_two(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     synth.generate(a, 3, seed=3, workers=1)

@@ -130,6 +130,7 @@ def _dense_and_sparse(config_name, precision):
     return config, models
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frame", ["000000", "000001"])
 def test_sparse_middle_layers_equal_dense(sample_root, frame):
     """Exact in float64: scores, boxes' regression, loss, and every kernel's gradient (training
@@ -161,6 +162,7 @@ def test_sparse_middle_layers_equal_dense(sample_root, frame):
         np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-6, atol=scale)
 
 
+@pytest.mark.slow
 def test_sparse_middle_layers_agree_with_dense_in_bf16_at_paper_grid(sample_root):
     """At the paper grid in bf16 (inference): the folded grid the RPN reads, and the scores, agree
     to bf16 rounding (on a CPU that computes bf16: emulated, the mean grid differed by 1.7% of its
@@ -276,6 +278,7 @@ def test_rpn_heads_equal_the_1x1_convolutions_of_the_concatenated_maps():
     np.testing.assert_allclose(regression.numpy(), rpn.regression(joined).numpy(), rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_moving_averages_keep_a_box_independent_of_points_far_from_it(sample_root):
     """With each frame's own statistics, removing the voxels beyond x = 35 m changes the maps
     near the sensor (x < 10 m), out of every convolution's reach; with the moving averages

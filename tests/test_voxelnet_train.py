@@ -24,6 +24,7 @@ def history(run_dir):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_output_shapes_at_paper_grid(sample):
     import tensorflow as tf
     from voxelnet_keras.config import load_config
@@ -95,6 +96,7 @@ def one_frame_split(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_bf16_training_step_at_paper_grid(sample_root, one_frame_split, tmp_path):
     proc = run("voxelnet_keras.train", "--config", "paper", "--data-root", str(sample_root), "--split",
                str(one_frame_split), "--out", str(tmp_path / "run"), "--epochs", "1", "--batch-size", "1",
@@ -105,6 +107,7 @@ def test_bf16_training_step_at_paper_grid(sample_root, one_frame_split, tmp_path
     assert json.loads((tmp_path / "run" / "run.json").read_text())["precision"] == "bf16"   # over the config's fp32
 
 
+@pytest.mark.slow
 def test_a_run_without_precision_records_what_the_rule_gives_here(sample_root, one_frame_split, tmp_path):
     """`train --config demo` without --precision: the config's `auto`, resolved by the CPU rule
     (kitti.hardware) and recorded as resolved."""
@@ -124,32 +127,76 @@ def test_a_precision_the_config_cannot_have_is_named():
         training_precision(config)
 
 
+def older(config, version):
+    """`config` as the code of `version` wrote it: without the keys added since."""
+    from voxelnet_keras.config import ADDED_AFTER, VERSION
+    config = json.loads(json.dumps(config))
+    for v in range(version, VERSION):
+        for section, keys in ADDED_AFTER[v].items():
+            if isinstance(keys, dict):
+                for key in keys:
+                    del config[section][key]
+            else:
+                del config[section]
+    if version == 1:
+        del config["version"]
+    else:
+        config["version"] = version
+    return config
+
+
 def test_an_older_run_config_is_upgraded_in_one_place_or_refused(tmp_path):
-    """A run's config.json of version 1 (before the "version" key) lacks the keys added since: each
-    takes the value that code used; a config of an unknown version, or lacking another key, is refused."""
-    from voxelnet_keras.config import VERSION, VERSION_1_DEFAULTS, load_config
-    old = load_config("demo")
-    del old["version"]
-    for section, keys in VERSION_1_DEFAULTS.items():
-        if isinstance(keys, dict):
-            for key in keys:
-                del old[section][key]
-        else:
-            del old[section]
-    (tmp_path / "config.json").write_text(json.dumps(old))
+    """A run's config.json of version 1 (before the "version" key) or 2 lacks the keys added since:
+    each takes the value that code used; a config of an unknown version, or lacking another key, is refused."""
+    from voxelnet_keras.config import VERSION, load_config
+    (tmp_path / "config.json").write_text(json.dumps(older(load_config("demo"), 1)))
     upgraded = load_config(str(tmp_path / "config.json"))
-    assert upgraded["version"] == VERSION
+    assert upgraded["version"] == VERSION == 3
     assert upgraded["train"]["precision"] == "fp32" and upgraded["train"]["optimizer"] == "sgd"
     assert upgraded["loss"]["classification"] == "eq_1_8" and upgraded["voxel_offsets"] == ["mean"]
+    assert upgraded["train"]["ema_decay"] is None
     assert upgraded["rpn"] == load_config("demo")["rpn"]               # what it had is kept
+    (tmp_path / "v2.json").write_text(json.dumps(older(load_config("demo"), 2)))
+    assert load_config(str(tmp_path / "v2.json")) == load_config("demo")       # 2 lacks only the average
     (tmp_path / "future.json").write_text(json.dumps({**load_config("demo"), "version": 9}))
-    with pytest.raises(ValueError, match="config version 9; this code reads versions 1 to 2"):
+    with pytest.raises(ValueError, match="config version 9; this code reads versions 1 to 3"):
         load_config(str(tmp_path / "future.json"))
     lacking = load_config("demo")
     del lacking["anchor"]
     (tmp_path / "lacking.json").write_text(json.dumps(lacking))
     with pytest.raises(ValueError, match="lacks anchor"):
         load_config(str(tmp_path / "lacking.json"))
+
+
+def test_the_moving_average_of_the_weights_is_checkpointed_and_swapped_in_for_validation(tmp_path):
+    """train.ema_decay: after each step average = d * average + (1 - d) * weights (the first step
+    copies them); the average is an optimizer variable, so the run's checkpoint restores it on resume;
+    averaged_weights holds it in the model while validating and saving, then puts the trained weights back."""
+    import keras
+    from voxelnet_keras.backend import tf
+    from voxelnet_keras.config import load_config
+    from voxelnet_keras.trainer import averaged_weights, make_optimizer
+    train_cfg = {**load_config("demo")["train"], "ema_decay": 0.5, "learning_rate": 1.0, "clipnorm": 1e9}
+    model = keras.Sequential([keras.Input((1,)), keras.layers.Dense(1, use_bias=False, kernel_initializer="zeros")])
+    optimizer = make_optimizer({**train_cfg, "optimizer": "sgd", "momentum": 0.0})
+    optimizer.build(model.trainable_variables)
+    w = model.trainable_variables[0]
+    for _ in range(3):                                     # gradient -1: the weight climbs 1, 2, 3
+        optimizer.apply([tf.fill(w.shape, -1.0)], model.trainable_variables)
+    average = 0.5 * (0.5 * 1 + 0.5 * 2) + 0.5 * 3          # 1, then 1.5, then 2.25
+    with averaged_weights(model, optimizer, ema=True):
+        assert float(w.numpy()[0, 0]) == pytest.approx(average)
+    assert float(w.numpy()[0, 0]) == pytest.approx(3.0)
+    path = tf.train.Checkpoint(model=model, optimizer=optimizer).save(str(tmp_path / "ckpt"))
+    fresh = keras.Sequential([keras.Input((1,)), keras.layers.Dense(1, use_bias=False)])
+    resumed = make_optimizer({**train_cfg, "optimizer": "sgd", "momentum": 0.0})
+    resumed.build(fresh.trainable_variables)
+    tf.train.Checkpoint(model=fresh, optimizer=resumed).restore(path).assert_existing_objects_matched()
+    with averaged_weights(fresh, resumed, ema=True):
+        assert float(fresh.trainable_variables[0].numpy()[0, 0]) == pytest.approx(average)
+    assert float(fresh.trainable_variables[0].numpy()[0, 0]) == pytest.approx(3.0)
+    with averaged_weights(fresh, resumed, ema=False):        # the paper: no average
+        assert float(fresh.trainable_variables[0].numpy()[0, 0]) == pytest.approx(3.0)
 
 
 def test_short_run_loss_falls_and_writes_outputs(small_run):
@@ -206,6 +253,7 @@ def test_frozen_batchnorm_needs_the_moving_averages_at_inference(tmp_path, sampl
     check_batchnorm(config)
 
 
+@pytest.mark.slow
 def test_frozen_batchnorm_epochs_train_the_weights_and_keep_the_averages(sample_root, tmp_path):
     """Epoch 2 normalises by the averages epoch 1 left: they stay to the bit, the weights move."""
     import tensorflow as tf
@@ -249,10 +297,11 @@ def test_empty_cloud_gives_zero_detections(small_run):
     detector = Detector(load_config("small"), small_run / "voxelnet.weights.h5")
     calib = kitti.Calibration(np.eye(3, 4), np.eye(3), np.eye(3, 4))
     for points in (np.zeros((0, 4), np.float32), np.array([[-30.0, 0, 0, 0.5]], np.float32)):
-        boxes, scores, objects = detector.detect_points(points, calib, (375, 1242))
-        assert len(boxes) == 0 and objects == []
+        detections = detector.detect_points(points, calib, (375, 1242))
+        assert len(detections) == 0 and detections.lidar.shape == (0, 7) and detections.objects() == []
 
 
+@pytest.mark.slow
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(sample_root, tmp_path):
     # From epoch 2 the learning rate is absurd: the float32 weights overflow and the loss turns
     # non-finite (BatchNorm renormalises merely huge weights, so the rate must reach float32's range).
@@ -277,6 +326,7 @@ def test_other_config_in_same_out_is_refused(sample_root, small_run):
     assert proc.returncode != 0 and "--overwrite" in proc.stderr
 
 
+@pytest.mark.slow
 def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights(sample_root, tmp_path):
     """Step checkpoints every 2 optimizer steps; killed inside epoch 2 of 2, after epoch 1's row was
     written, the rerun resumes at the last step checkpoint, holds each epoch's row once and ends

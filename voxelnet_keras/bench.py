@@ -87,7 +87,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
     from .anchors import make_anchors
     from kitti.io import finite_points
     from .model import build_model
-    from .postprocess import detect, to_kitti_objects
+    from .postprocess import detect
     from .precision import set_precision
     from .predict import Detector
     from .voxelize import voxelize
@@ -136,7 +136,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
             t["network"] = time.perf_counter() - s
             s = time.perf_counter()
             boxes, scores = detect(score, regression, anchors, config)
-            to_kitti_objects(boxes, scores, calib, shape)
+            kitti.Detections.project(boxes, scores, calib, shape).objects()
             t["postprocess"] = time.perf_counter() - s
             s = time.perf_counter()                      # then the network's parts, each alone
             vf = vfe(inputs)
@@ -209,18 +209,18 @@ def pipeline_one_core(config_name, root, split, frames):
 
 
 def main(argv=None):
-    from kitti.cli import command_parser, fail, positive_int
+    from kitti.cli import PRECISION_AUTO, command_parser, fail, positive_int
     from kitti.hardware import cpu_summary
     from .config import PRECISIONS
     p = command_parser("python -m voxelnet_keras.bench",
                        "Benchmark VoxelNet: milliseconds and GFLOP per stage, a training step and the input "
-                       "pipeline, written to --json (and BENCHMARKS.md).",
+                       "pipeline, written to --json (python -m tools.benchmarks adds it to docs/benchmarks.md).",
                        "python -m voxelnet_keras.bench --config paper --data-root ../shared/kitti_sample "
                        "--split sample --json bench.json")
     p.add_argument("--config", default="paper", help="config name or JSON file")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", default="sample", help="ImageSets name or a file of frame ids")
-    p.add_argument("--precision", choices=PRECISIONS, default="auto", help="compute precision; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto", help=f"compute precision; {PRECISION_AUTO}")
     p.add_argument("--middle", choices=["dense", "sparse"], help="middle layers (default: the config's)")
     p.add_argument("--weights", help="trained weights (default: a freshly initialised model; the cost is the same)")
     p.add_argument("--repeats", type=positive_int, default=2, help="runs of each frame")
@@ -259,8 +259,7 @@ def main(argv=None):
     result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     write_text_atomic(args.json, json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
-    from benchmarks import update_benchmarks_md
-    update_benchmarks_md(args.json)
+    print(f"to add it to docs/benchmarks.md: python -m tools.benchmarks {args.json}")
 
 
 if __name__ == "__main__":

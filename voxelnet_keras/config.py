@@ -7,16 +7,17 @@ import numpy as np
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 ROOT_CONFIG = CONFIG_DIR / "paper.json"      # every config is paper.json with some values changed
-VERSION = 2                                  # paper.json's "version": raise it when a key is added or changes meaning
-# Version 1 (no "version" key): run configs written before 2026-12-18 lack some of these keys; each
-# takes the value the code of that time used without it, so an old run infers as it trained.
-VERSION_1_DEFAULTS = {"description": "", "voxel_offsets": ["mean"], "middle": "sparse",
-                      "targets": {"min_points_in_box": 0, "inside_box_never_negative": False},
-                      "loss": {"classification": "eq_1_8", "focal_alpha": 0.25, "focal_gamma": 2.0},
-                      "augment": {"flip_probability": 0.0},
-                      "train": {"optimizer": "sgd", "weight_decay": 0.0, "batchnorm_frozen_after_epoch": None,
-                                "precision": "fp32"},
-                      "inference": {"merge_iou": None, "batchnorm": "frame"}}
+VERSION = 3                                  # paper.json's "version": raise it when a key is added or changes meaning
+# The keys a run config of each older version lacks, with the value the code of that version used
+# without them, so an old run infers as it trained. Version 1: no "version" key (before 2026-12-18).
+ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "sparse",
+                   "targets": {"min_points_in_box": 0, "inside_box_never_negative": False},
+                   "loss": {"classification": "eq_1_8", "focal_alpha": 0.25, "focal_gamma": 2.0},
+                   "augment": {"flip_probability": 0.0},
+                   "train": {"optimizer": "sgd", "weight_decay": 0.0, "batchnorm_frozen_after_epoch": None,
+                             "precision": "fp32"},
+                   "inference": {"merge_iou": None, "batchnorm": "frame"}},
+               2: {"train": {"ema_decay": None}}}
 
 
 def _kind(value):
@@ -82,13 +83,13 @@ def _missing(reference, config, prefix=""):
 
 
 def upgrade(config, where):
-    """A whole config of this version as it is; one of version 1 with the keys it lacks added as
-    that code used them (VERSION_1_DEFAULTS); anything else refused in one line."""
+    """A whole config of this version as it is; one of an older version with the keys it lacks added
+    as that code used them (ADDED_AFTER, version by version); anything else refused in one line."""
     version = config.get("version", 1)
-    if version == 1:
-        config = {**_merge(VERSION_1_DEFAULTS, config, where, strict=False), "version": VERSION}
-    if version not in (1, VERSION):
+    if version not in range(1, VERSION + 1):
         raise ValueError(f"{where}: config version {version!r}; this code reads versions 1 to {VERSION}")
+    for older in range(version, VERSION):
+        config = {**_merge(ADDED_AFTER[older], config, where, strict=False), "version": VERSION}
     root = json.loads(ROOT_CONFIG.read_text())
     gaps = _missing(root, config)
     if gaps:
@@ -105,7 +106,8 @@ RANGES = {("train", "epochs"): (1, None), ("train", "batch_size"): (1, None), ("
           ("inference", "score_threshold"): (0, 1), ("inference", "nms_iou"): (0, 1), ("inference", "merge_iou"): (0, 1),
           ("inference", "max_detections"): (1, None), ("inference", "pre_nms_top_k"): (1, None),
           ("targets", "positive_iou"): (0, 1), ("targets", "negative_iou"): (0, 1), ("max_points_per_voxel",): (1, None),
-          ("loss", "focal_alpha"): (0, 1), ("loss", "focal_gamma"): (0, None), ("augment", "flip_probability"): (0, 1)}
+          ("loss", "focal_alpha"): (0, 1), ("loss", "focal_gamma"): (0, None), ("augment", "flip_probability"): (0, 1),
+          ("train", "ema_decay"): (0, 1)}
 CHOICES = {("loss", "classification"): ("eq_1_8", "focal"), ("train", "optimizer"): ("sgd", "adam", "adamw"),
            ("inference", "batchnorm"): ("frame", "moving"), ("middle",): ("dense", "sparse")}
 

@@ -1,7 +1,7 @@
 """--strategy default|mirrored|multiworker -> a tf.distribute strategy, and who writes the run.
 
 mirrored: MirroredStrategy over this machine's GPUs (or, without GPUs, over the logical CPU
-devices that VOXELNET_CPU_DEVICES asks backend.py for: a check of the wiring, no faster).
+devices that train --cpu-replicas asks backend.use_cpu_devices for: a check of the wiring, no faster).
 multiworker: MultiWorkerMirroredStrategy across the machines that TF_CONFIG lists. The training
 loop is the same for all three (train.py)."""
 import json

@@ -1,7 +1,6 @@
-"""Score maps and regression maps -> boxes: decode, threshold, top-k, rotated BEV NMS, KITTI."""
+"""Score maps and regression maps -> boxes: decode, threshold, top-k, rotated BEV NMS, box voting."""
 import numpy as np
 
-import kitti
 from kitti.geometry import lidar_bev_rects, limit_angle
 from kitti.iou import bev_iou_pairs
 
@@ -73,18 +72,3 @@ def detect(score_logits, regression, anchors, config, score_threshold=None, coun
         return merge_clusters(boxes, scores[candidates], clusters[:len(keep)]), scores[candidates][keep]
     return boxes[keep], scores[candidates][keep]
 
-
-def to_kitti_objects(lidar_boxes, scores, calib, image_shape, name="Object"):
-    """LiDAR boxes -> KITTI result objects: camera box, projected image-clipped 2D box, alpha.
-    Boxes that do not project into the image (behind the camera) are left out."""
-    camera = kitti.lidar_to_camera_boxes(lidar_boxes, calib)
-    box2d = kitti.box2d_from_corners(kitti.box3d_corners(camera), calib, image_shape)
-    alpha = kitti.observation_angle(camera)
-    objects = []
-    for box, b2d, a, s in zip(camera, box2d, alpha, scores):
-        if np.isnan(b2d).any():
-            continue
-        x, y, z, h, w, l, ry = box
-        objects.append(kitti.Object3D(name, 0.0, 0, float(a), tuple(float(v) for v in b2d), h, w, l, x, y, z,
-                                      float(ry), float(s)))
-    return objects

@@ -15,7 +15,7 @@ STAGES = ("load", "fov", "voxelize", "network", "postprocess")
 
 
 class Detector:
-    """A VoxelNet with its config and anchors: LiDAR cloud -> KITTI objects, timed by stage."""
+    """A VoxelNet with its config and anchors: LiDAR cloud -> kitti.Detections, timed by stage."""
 
     def __init__(self, config, weights, precision="fp32"):
         from .config import check_batchnorm
@@ -44,8 +44,9 @@ class Detector:
         self.forward = tf.function(lambda inputs: self.model(inputs, training=False), reduce_retracing=True)
 
     def detect_points(self, points, calib, image_shape, score_threshold=None, timing=None, counts=None):
-        """FOV-cropped points -> (LiDAR boxes, scores, KITTI objects); `counts` as postprocess.detect."""
-        from .postprocess import detect, to_kitti_objects
+        """FOV-cropped points -> kitti.Detections (projected into the image); `counts` as postprocess.detect."""
+        import kitti
+        from .postprocess import detect
         from .voxelize import voxelize
         timing = {} if timing is None else timing
         t = time.perf_counter()
@@ -56,19 +57,19 @@ class Detector:
             timing["network"] = timing["postprocess"] = 0.0
             if counts is not None:
                 counts.update(candidates=0, after_nms=0)
-            return np.zeros((0, 7)), np.zeros(0), []
+            return kitti.Detections.project(np.zeros((0, 7)), np.zeros(0), calib, image_shape)
         inputs = {k: self.tf.constant(v[None]) for k, v in voxels.items()}
         score, regression = self.forward(inputs)
         score, regression = score[0].numpy(), regression[0].numpy()
         timing["network"] = time.perf_counter() - t
         t = time.perf_counter()
         boxes, scores = detect(score, regression, self.anchors, self.config, score_threshold, counts)
-        objects = to_kitti_objects(boxes, scores, calib, image_shape)
+        detections = kitti.Detections.project(boxes, scores, calib, image_shape)
         timing["postprocess"] = time.perf_counter() - t
-        return boxes, scores, objects
+        return detections
 
     def detect_frame(self, data, frame_id, score_threshold=None, timing=None, counts=None):
-        """One frame of a kitti.Dataset, read, FOV-cropped and detected."""
+        """One frame of a kitti.Dataset, read, FOV-cropped and detected: (kitti.Detections, the FOV points)."""
         import kitti
         from kitti.io import finite_points
         timing = {} if timing is None else timing
@@ -79,11 +80,11 @@ class Detector:
         t = time.perf_counter()
         points = points[kitti.fov_mask(points, calib, shape)]
         timing["fov"] = time.perf_counter() - t
-        return self.detect_points(points, calib, shape, score_threshold, timing, counts)
+        return self.detect_points(points, calib, shape, score_threshold, timing, counts), points
 
 
 def main(argv=None):
-    from kitti.cli import command_parser, fail, out_folder, probability, shard, take_shard
+    from kitti.cli import PRECISION_AUTO, command_parser, fail, out_folder, probability, shard, take_shard
     from .config import PRECISIONS
     p = command_parser("python -m voxelnet_keras.predict",
                        "Run a trained VoxelNet over a split and write one KITTI result file per frame "
@@ -98,7 +99,7 @@ def main(argv=None):
     p.add_argument("--score-threshold", type=probability, help="default: the config's inference.score_threshold")
     p.add_argument("--shard", type=shard, default=(0, 1), metavar="I/N",
                    help="predict only every N-th frame from the I-th: N processes fill one --out between them")
-    p.add_argument("--precision", choices=PRECISIONS, default="auto", help="compute precision; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto", help=f"compute precision; {PRECISION_AUTO}")
     args = p.parse_args(argv)
     import kitti
     from .config import load_config, weights_config
@@ -116,7 +117,8 @@ def main(argv=None):
     try:
         for frame_id in ids:
             timing, counts = {}, {}
-            _, _, objects = detector.detect_frame(data, frame_id, args.score_threshold, timing, counts)
+            detections, _ = detector.detect_frame(data, frame_id, args.score_threshold, timing, counts)
+            objects = detections.objects()
             kitti.write_labels(out / f"{frame_id}.txt", objects)
             for s in STAGES:
                 totals[s].append(timing.get(s, 0.0))

@@ -8,26 +8,24 @@ Rerunning the same command with the same --out resumes from the last checkpoint:
 epoch, or a step checkpoint inside one (the epoch's seeded order then skips the steps done).
 """
 import json
-import math
 import os
 import shutil
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
-from kitti.cli import command_parser, count, fail, out_folder, positive_int
+from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 from .config import PRECISIONS, check_batchnorm, load_config, training_precision
 
-CHECKPOINT_SECONDS = 15 * 60      # default step-checkpoint interval: what a Colab disconnect may cost
 HISTORY_FIELDS = ["epoch", "steps", "loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_cls_loss",
                   "val_reg_loss", "val_pos_score", "val_neg_above", "val_boxes_per_frame", "val_bev_ap", "lr", "grad_norm",
                   "seconds"]
+TENSORBOARD_KEYS = {"loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_boxes_per_frame",
+                    "val_bev_ap", "grad_norm"}
 
 
 def parse_args(argv=None):
@@ -58,8 +56,7 @@ def parse_args(argv=None):
     p.add_argument("--no-augment", action="store_true", help="train without the paper's data augmentation")
     p.add_argument("--precision", choices=PRECISIONS,
                    help="compute precision (default: the config's train.precision, auto in every built-in "
-                        "config); auto: bf16 on a GPU that has it, fp16 with loss scaling on an older one; on a CPU "
-                        "bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
+                        f"config); {PRECISION_AUTO}")
     p.add_argument("--seed", type=int, default=0, help="seed of the weights, the frame order and the augmentation")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with another config")
     p.add_argument("--strategy", choices=["default", "mirrored", "multiworker"], default="default",
@@ -92,18 +89,6 @@ def batchnorm_frozen(train_cfg, epoch, epochs):
     moving`) then uses."""
     after = train_cfg["batchnorm_frozen_after_epoch"]
     return after is not None and epoch > stretched(train_cfg, after, epochs)
-
-
-def make_optimizer(keras, train_cfg):
-    """SGD with momentum (the paper's), or Adam / AdamW (decoupled weight decay) where a config asks."""
-    name = train_cfg["optimizer"]
-    if name == "adamw":
-        return keras.optimizers.AdamW(learning_rate=train_cfg["learning_rate"], weight_decay=train_cfg["weight_decay"],
-                                      global_clipnorm=train_cfg["clipnorm"])
-    if name == "adam":
-        return keras.optimizers.Adam(learning_rate=train_cfg["learning_rate"], global_clipnorm=train_cfg["clipnorm"])
-    return keras.optimizers.SGD(learning_rate=train_cfg["learning_rate"], momentum=train_cfg["momentum"],
-                                global_clipnorm=train_cfg["clipnorm"])
 
 
 def batch_plan(train_cfg, batch_size, accum_steps, replicas=1):
@@ -139,28 +124,15 @@ def val_subset_ids(ids, n):
     return [ids[i] for i in sorted({int(round(k)) for k in np.linspace(0, len(ids) - 1, n)})]
 
 
-def score_counts(score_logits, labels, threshold):
-    """(sum of the positives' probabilities, positives, negatives at or above `threshold`,
-    negatives): what says whether the score head is learning, summed over a micro-batch."""
-    from .backend import tf
-    p = tf.reshape(tf.sigmoid(tf.cast(score_logits, tf.float32)), tf.shape(labels))
-    pos, neg = labels == 1, labels == 0
-    count = lambda mask: tf.reduce_sum(tf.cast(mask, tf.float32))
-    return tf.stack([tf.reduce_sum(tf.where(pos, p, 0.0)), count(pos), count(neg & (p >= threshold)), count(neg)])
-
-
-def score_summary(counts):
-    """Mean positive probability and share of negatives above the threshold from summed counts."""
-    return counts[0] / max(counts[1], 1), counts[2] / max(counts[3], 1)
-
-
 def main(argv=None):
     args = parse_args(argv)
     if args.cpu_replicas:
-        if "voxelnet_keras.backend" in sys.modules:
-            fail("--cpu-replicas must be set before TensorFlow starts: run it as its own command")
-        os.environ["VOXELNET_CPU_DEVICES"] = str(args.cpu_replicas)
-    from .data import FrameSource, epoch_order, tf_dataset
+        from .backend import use_cpu_devices
+        try:
+            use_cpu_devices(args.cpu_replicas)
+        except RuntimeError as err:
+            fail(err)
+    from .data import FrameSource
 
     try:            # everything is checked before anything is written to --out, and before TensorFlow loads
         config = load_config(args.config)
@@ -172,200 +144,78 @@ def main(argv=None):
         val_ids = check_frames(val_source.data, args.val_split) if val_source else []
     except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
         fail(err)
-    from .backend import tf
     import keras
 
     from .distribute import is_chief, make_strategy, worker
-    from .loss import voxelnet_loss
-    from kitti.eval import evaluate_frames
-    from .model import build_model
-    from .postprocess import detect, to_kitti_objects
     from .precision import set_precision
-    from kitti.io import read_csv, write_csv_atomic
-    from .runio import save_weights_atomic
-    from .plots import plot_history
+    from .trainer import Trainer
 
     precision = set_precision(precision)
     try:
         strategy = make_strategy(args.strategy)
     except ValueError as err:
         fail(err)
-    replicas = strategy.num_replicas_in_sync
-    worker_index, workers = worker(strategy)
-    chief = is_chief(strategy)
-    train_cfg = dict(config["train"])
+    chief, (worker_index, _) = is_chief(strategy), worker(strategy)
+    train_cfg = config["train"]
     epochs = args.epochs or train_cfg["epochs"]
-    micro, accum = batch_plan(train_cfg, args.batch_size, args.accum_steps, replicas)
+    micro, accum = batch_plan(train_cfg, args.batch_size, args.accum_steps, strategy.num_replicas_in_sync)
     record = {"config": config, "data_root": str(Path(args.data_root).resolve()), "split": args.split,
-              "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum, "replicas": replicas,
-              "augment": not args.no_augment, "precision": precision, "seed": args.seed, "epochs": epochs}
+              "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum,
+              "replicas": strategy.num_replicas_in_sync, "augment": not args.no_augment, "precision": precision,
+              "seed": args.seed, "epochs": epochs}
     # the chief writes the run folder; another worker keeps its (never kept) checkpoints beside it
     out = (prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree, free=("epochs",)) if chief
            else Path(args.out))
     if chief:
         write_text_atomic(out / "config.json", json.dumps(config, indent=2))
-
     keras.utils.set_random_seed(args.seed)
+    trainer = Trainer(config, strategy, precision, micro, accum, args.seed,
+                      out / ("checkpoints" if chief else f".checkpoints-worker{worker_index}"), args.checkpoint_every,
+                      resume_from=out / "checkpoints")     # every worker resumes from the chief's
+    run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chief)
+    if not chief:
+        shutil.rmtree(trainer.manager.directory, ignore_errors=True)
+    # the same on every worker when the replicas are in sync
+    print(f"weights checksum {sum(float(np.abs(v.numpy()).sum()) for v in trainer.model.trainable_weights):.10g}")
+    print(f"weights: {out / 'voxelnet.weights.h5'}")
 
-    with strategy.scope():
-        model = build_model(config, batch_size=micro)
-        optimizer = make_optimizer(keras, train_cfg)
-        if precision == "fp16":
-            optimizer = keras.optimizers.LossScaleOptimizer(optimizer)
-        optimizer.build(model.trainable_variables)
-        done = tf.Variable(0, dtype=tf.int64, name="epochs_done")
-        # Where the epoch in progress stands: steps done, and the sums its history row needs
-        # (losses 3, score counts 4, gradient norms and their count 2, seconds 1).
-        in_epoch = tf.Variable(0, dtype=tf.int64, name="micro_batches_done_in_epoch")
-        partial = tf.Variable(tf.zeros(10, tf.float64), name="epoch_sums")
-        # Each replica sums its own frames' gradients; reading one outside the replicas sums them all.
-        accumulators = [tf.Variable(tf.zeros_like(v), trainable=False, synchronization=tf.VariableSynchronization.ON_READ,
-                                    aggregation=tf.VariableAggregation.SUM) for v in model.trainable_variables]
-    # Keras 3's model object gives tf.train.Checkpoint its trainable variables only: BatchNorm's moving
-    # averages are listed explicitly, or a resumed run would restart them.
-    checkpoint = tf.train.Checkpoint(model=model, statistics=[v.value for v in model.non_trainable_weights],
-                                     optimizer=optimizer, epochs_done=done, in_epoch=in_epoch, partial=partial)
-    manager = tf.train.CheckpointManager(checkpoint, out / ("checkpoints" if chief else f".checkpoints-worker{worker_index}"),
-                                         max_to_keep=2)
-    restore = tf.train.latest_checkpoint(str(out / "checkpoints"))   # every worker resumes from the chief's
-    if restore:
-        checkpoint.restore(restore).expect_partial()
-        where = f", step {int(in_epoch.numpy())} of epoch {int(done.numpy()) + 1}" if int(in_epoch.numpy()) else ""
-        print(f"resuming {out} after epoch {int(done.numpy())}{where}")
-    history = [row for row in read_csv(out / "history.csv") if int(row["epoch"]) <= int(done.numpy())]
+
+def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chief):
+    """The training loop: each epoch trained (or finished, when resumed inside it), validated on the
+    moving average of the weights where the config keeps one, written (weights, history, figure,
+    TensorBoard) and checkpointed."""
+    from kitti.io import read_csv, write_csv_atomic
+    from .backend import tf
+    from .plots import plot_history
+    from .runio import save_weights_atomic
+    train_cfg, threshold = trainer.config["train"], trainer.threshold
+    history = [row for row in read_csv(out / "history.csv") if int(row["epoch"]) <= trainer.epochs_done]
     writer = tf.summary.create_file_writer(str(out / "tensorboard")) if chief else tf.summary.create_noop_writer()
-
-    threshold = config["inference"]["score_threshold"]
-
-    def replica_accumulate(batch, frozen):
-        with tf.GradientTape() as tape:
-            # frozen: BatchNorm normalises by its moving averages, as inference will (training=False)
-            score, regression = model(batch, training=not frozen)
-            loss, cls, reg = voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config)
-            scaled = optimizer.scale_loss(loss / (accum * replicas))
-        grads = tape.gradient(scaled, model.trainable_variables)
-        for acc, g in zip(accumulators, grads):
-            acc.assign_add(tf.cast(g, acc.dtype))
-        return tf.stack([loss, cls, reg]), score_counts(score, batch["labels"], threshold)
-
-    @tf.function(reduce_retracing=True)
-    def accumulate(batch, frozen):
-        """Each replica's micro-batch: its gradients added to its accumulators; the losses averaged
-        and the score counts summed over the replicas. `frozen`: BatchNorm on its moving averages."""
-        losses, counts = strategy.run(replica_accumulate, args=(batch, frozen))
-        return (strategy.reduce(tf.distribute.ReduceOp.MEAN, losses, axis=None),
-                strategy.reduce(tf.distribute.ReduceOp.SUM, counts, axis=None))
-
-    @tf.function
-    def apply():
-        """One optimizer step on the gradients summed over accumulation and replicas (clipped as
-        one); returns their global norm before clipping."""
-        grads = [acc.read_value() for acc in accumulators]
-        norm = tf.linalg.global_norm([g / optimizer.dynamic_scale for g in grads] if precision == "fp16" else grads)
-        optimizer.apply(grads, model.trainable_variables)
-        for acc in accumulators:
-            acc.assign(tf.zeros_like(acc))
-        return norm
-
-    @tf.function(reduce_retracing=True)
-    def evaluate(batch):
-        """Validation sees what inference sees (BatchNorm as the config's inference.batchnorm)."""
-        score, regression = model(batch, training=False)
-        losses = tf.stack(voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config))
-        return losses, score_counts(score, batch["labels"], threshold), score, regression
-
-    # what validation needs of each val frame besides its voxels, read once for the whole run
-    val_frames = {f: (val_source.data.calib(f), val_source.data.image_shape(f), val_source.data.labels(f))
-                  for f in val_ids}
     val_subset = val_subset_ids(val_ids, args.val_frames)
-
-    def validate(ids):
-        """Losses, score statistics, boxes per frame (before the cap) and the paper protocol's
-        moderate BEV AP (R11, class-agnostic) of the detections at the config's threshold, on `ids`."""
-        losses, val_counts, boxes, detections = [], np.zeros(4), [], []
-        frames = iter([val_frames[f] for f in ids])
-        for batch in tf_dataset(val_source, ids, micro):
-            loss, count, score, regression = evaluate(batch)
-            losses.append(loss.numpy())
-            val_counts += count.numpy()
-            for s_map, r_map in zip(score.numpy(), regression.numpy()):
-                (calib, shape, _), kept = next(frames), {}
-                lidar, scores = detect(s_map, r_map, val_source.anchors, config, counts=kept)
-                boxes.append(kept["after_nms"])
-                detections.append(to_kitti_objects(lidar, scores, calib, shape))
-        val = np.mean(losses, 0)
-        pos_score, neg_above = score_summary(val_counts)
-        ap = evaluate_frames([val_frames[f][2] for f in ids], detections, "paper")["r11"]["All"]["bev"][1]
-        return {"val_loss": val[0], "val_cls_loss": val[1], "val_reg_loss": val[2], "val_pos_score": pos_score,
-                "val_neg_above": neg_above, "val_boxes_per_frame": float(np.mean(boxes)), "val_bev_ap": ap}
-
-    step_frames = micro * replicas // workers                          # frames per step on this worker
-    last_save = time.perf_counter()
-    for epoch in range(int(done.numpy()) + 1, epochs + 1):
-        lr = learning_rate(train_cfg, epoch, epochs)
-        optimizer.learning_rate.assign(lr)
-        frozen = batchnorm_frozen(train_cfg, epoch, epochs)
-        print(f"Epoch {epoch}/{epochs} (lr {lr:g}, {replicas} replica(s) x micro-batch {micro} x {accum} accumulated"
-              f"{', BatchNorm frozen' if frozen else ''})")
-        skip, saved = int(in_epoch.numpy()), partial.numpy()
-        order = epoch_order(len(ids), args.seed, epoch, True, step_frames, skip, worker_index, workers, replicas > 1)
-        steps = skip + math.ceil(len(order) / step_frames)
-        bar = keras.utils.Progbar(steps, stateful_metrics=["loss", "cls", "reg"])
-        sums, counts, norm_sum, n_norms = saved[:3].copy(), saved[3:7].copy(), saved[7], int(saved[8])
-        start, pending, since_save = time.perf_counter() - saved[9], 0, 0
-        batches = strategy.distribute_datasets_from_function(
-            lambda _: tf_dataset(source, ids, micro, epoch=epoch, order=order))
-        for step, batch in enumerate(batches, skip + 1):
-            losses, batch_counts = (t.numpy() for t in accumulate(batch, frozen))
-            if not np.all(np.isfinite(losses)):
-                sys.exit(f"error: the loss became {losses[0]} at epoch {epoch}, step {step}; training stopped. "
-                         f"The last good checkpoint ({manager.latest_checkpoint or 'none yet'}) is kept.")
-            sums += losses
-            counts += batch_counts
-            pending += 1
-            if pending == accum or step == steps:
-                norm_sum, n_norms = norm_sum + float(apply()), n_norms + 1
-                pending, since_save = 0, since_save + 1
-                due = (since_save >= args.checkpoint_every if args.checkpoint_every
-                       else time.perf_counter() - last_save >= CHECKPOINT_SECONDS)
-                if due and step < steps:          # a step checkpoint: the accumulators are empty here
-                    partial.assign(np.concatenate([sums, counts, [norm_sum, n_norms, time.perf_counter() - start]]))
-                    in_epoch.assign(step)
-                    manager.save(checkpoint_number=int(optimizer.iterations.numpy()))
-                    last_save, since_save = time.perf_counter(), 0
-            bar.update(step, [("loss", sums[0] / step), ("cls", sums[1] / step), ("reg", sums[2] / step)])
-        pos_score, neg_above = score_summary(counts)
-        row = {"epoch": epoch, "steps": int(optimizer.iterations.numpy()), "loss": sums[0] / steps,
-               "cls_loss": sums[1] / steps, "reg_loss": sums[2] / steps, "pos_score": pos_score, "neg_above": neg_above,
-               "lr": lr, "grad_norm": norm_sum / max(n_norms, 1)}
-        print(f"  positives' mean score {pos_score:.3f}, negatives above {threshold:g}: {100 * neg_above:.3f}%")
+    for epoch in range(trainer.epochs_done + 1, epochs + 1):
+        lr, frozen = learning_rate(train_cfg, epoch, epochs), batchnorm_frozen(train_cfg, epoch, epochs)
+        print(f"Epoch {epoch}/{epochs} (lr {lr:g}, {trainer.replicas} replica(s) x micro-batch {trainer.micro} x "
+              f"{trainer.accum} accumulated{', BatchNorm frozen' if frozen else ''})")
+        row = {"epoch": epoch, **trainer.train_epoch(source, ids, epoch, lr, frozen), "lr": lr}
+        print(f"  positives' mean score {row['pos_score']:.3f}, negatives above {threshold:g}: "
+              f"{100 * row['neg_above']:.3f}%")
         if chief and val_ids and (epoch % args.val_every == 0 or epoch == epochs):
-            row.update(validate(val_ids if epoch == epochs else val_subset))
+            with trainer.averaged():
+                row.update(trainer.validate(val_source, val_ids if epoch == epochs else val_subset))
             print(f"  val_loss {row['val_loss']:.4f}  val_cls {row['val_cls_loss']:.4f}  val_reg {row['val_reg_loss']:.4f}"
                   f"  val positives' mean score {row['val_pos_score']:.3f}, negatives above {threshold:g}: "
                   f"{100 * row['val_neg_above']:.3f}%, boxes per frame {row['val_boxes_per_frame']:.1f} (before the cap),"
                   f" moderate BEV AP {row['val_bev_ap']:.2f}")
-        row["seconds"] = round(time.perf_counter() - start, 1)
         history.append(row)
         with writer.as_default():
-            for key in ("loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_boxes_per_frame",
-                        "val_bev_ap", "grad_norm"):
-                if key in row:
-                    tf.summary.scalar(key, row[key], step=epoch)
+            for key in TENSORBOARD_KEYS & row.keys():
+                tf.summary.scalar(key, row[key], step=epoch)
         if chief:
-            save_weights_atomic(model, out / "voxelnet.weights.h5")
+            with trainer.averaged():                          # inference runs on the average
+                save_weights_atomic(trainer.model, out / "voxelnet.weights.h5")
             write_csv_atomic(out / "history.csv", history, HISTORY_FIELDS)
             plot_history(history, out / "loss.png")
-        done.assign(epoch)
-        in_epoch.assign(0)
-        partial.assign(tf.zeros_like(partial))
-        manager.save(checkpoint_number=int(optimizer.iterations.numpy()))
-        last_save = time.perf_counter()
-    if not chief:
-        shutil.rmtree(manager.directory, ignore_errors=True)
-    # the same on every worker when the replicas are in sync
-    print(f"weights checksum {sum(float(np.abs(v.numpy()).sum()) for v in model.trainable_weights):.10g}")
-    print(f"weights: {out / 'voxelnet.weights.h5'}")
+        trainer.end_epoch(epoch)
 
 
 if __name__ == "__main__":

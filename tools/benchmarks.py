@@ -1,14 +1,19 @@
-"""BENCHMARKS.md, written from the JSON the benchmark commands leave in benchmarks/ (never by hand)."""
+"""docs/benchmarks.md, rendered from the benchmark commands' JSON filed in docs/benchmarks/ (never by hand).
+
+python -m tools.benchmarks RESULT.json [RESULT.json ...]    # file the results (each replaces its own row), render
+"""
 import json
 import os
 import platform
+import sys
 from pathlib import Path
 
+from kitti.cli import command_parser, out_folder
 from kitti.hardware import cpu_model
 from kitti.io import write_text_atomic
 
-REPO = Path(__file__).resolve().parent
-RESULTS = REPO / "benchmarks"
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+COMMANDS = ("voxelnet_keras.bench", "resnet_fastai.bench", "fusion", "gpu_check")
 PAPER = {"voxelnet_ms": 253, "cnn_ms": 32, "epoch_hours": 4, "gpu": "Colab GPU (paper)"}
 
 
@@ -24,18 +29,36 @@ def result_name(result):
     return "_".join(str(p) for p in parts if p)
 
 
-def update_benchmarks_md(json_path):
-    RESULTS.mkdir(exist_ok=True)
-    result = json.loads(Path(json_path).read_text())
-    result.setdefault("machine", machine())
-    write_text_atomic(RESULTS / f"{result_name(result)}.json", json.dumps(result, indent=2))
-    write_text_atomic(REPO / "BENCHMARKS.md", render(sorted(RESULTS.glob("*.json"))))
+def read_result(path):
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path} not found: give the --json file a benchmark command wrote")
+    try:
+        result = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not JSON ({err})") from None
+    if not isinstance(result, dict) or result.get("command") not in COMMANDS:
+        raise ValueError(f"{path}: not a benchmark result (expected a \"command\" of {', '.join(COMMANDS)})")
+    return result
+
+
+def file_results(json_paths, docs=DOCS):
+    """Each result into DOCS/benchmarks/ under its result_name (the machine added where it lacks one),
+    then DOCS/benchmarks.md rendered from all of them."""
+    results = [read_result(p) for p in json_paths]          # all checked before any is filed
+    filed = Path(docs) / "benchmarks"
+    filed.mkdir(parents=True, exist_ok=True)
+    for result in results:
+        result.setdefault("machine", machine())
+        write_text_atomic(filed / f"{result_name(result)}.json", json.dumps(result, indent=2))
+    write_text_atomic(Path(docs) / "benchmarks.md", render(sorted(filed.glob("*.json"))))
 
 
 def render(paths):
     lines = ["# Benchmarks", "",
-             "Written by the benchmark commands (`python -m voxelnet_keras.bench`, `python -m resnet_fastai.bench`,",
-             "`python fusion.py ... --timing-json OUT --benchmarks-md`); each run replaces its own rows. Medians after a warm-up.", ""]
+             "Rendered by `python -m tools.benchmarks J ...` from the JSON of `python -m voxelnet_keras.bench`,",
+             "`python -m resnet_fastai.bench`, `python fusion.py ... --timing-json J` and `python -m tools.gpu_check`;",
+             "each result replaces its own rows. Medians after a warm-up.", ""]
     for path in paths:
         r = json.loads(path.read_text())
         lines += [f"## {path.stem}", "", f"Machine: {r.get('machine', '?')}", ""]
@@ -74,3 +97,26 @@ def render(paths):
         elif r["command"] == "fusion":
             lines += ["| stage | ms |", "| --- | ---: |"] + [f"| {k} | {v:.1f} |" for k, v in r["ms"].items()] + [""]
     return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    p = command_parser("python -m tools.benchmarks",
+                       "File benchmark results (the --json of the bench commands, fusion's --timing-json, the GPU "
+                       "check's --json) into docs/benchmarks/ and render docs/benchmarks.md from all of them.",
+                       "python -m tools.benchmarks vx.json clf.json")
+    p.add_argument("results", nargs="+", help="JSON files the benchmark commands wrote")
+    p.add_argument("--docs", type=out_folder, default="docs",
+                   help="folder of benchmarks.md and of the filed results (benchmarks/ in it)")
+    args = p.parse_args(argv)
+    try:
+        file_results(args.results, args.docs)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"filed {len(args.results)} result(s) in {Path(args.docs) / 'benchmarks'}; rendered "
+          f"{Path(args.docs) / 'benchmarks.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

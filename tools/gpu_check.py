@@ -1,8 +1,8 @@
 """The GPU check: a short VoxelNet training at the paper grid and one classifier epoch at 224 px,
 each in its own process (one framework each), on synthetic KITTI made on the spot.
 
-python gpu_check.py --json gpu_check.json [--benchmarks-md]    # on a GPU: under 10 minutes
-python gpu_check.py --tiny --json out.json                     # small sizes, runs on a CPU (the tests)
+python -m tools.gpu_check --json gpu_check.json [--benchmarks-md]    # on a GPU: under 10 minutes
+python -m tools.gpu_check --tiny --json out.json                     # small sizes, runs on a CPU (the tests)
 
 Prints, per part: time per step (VoxelNet) or per epoch (classifier), peak accelerator memory,
 and the precision the kernels ran in (bf16 where the GPU has it, fp16 with loss scaling where
@@ -16,9 +16,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from kitti.cli import command_parser
+from kitti.cli import PRECISION_AUTO, command_parser
 
-REPO = Path(__file__).resolve().parent
+REPO = Path(__file__).resolve().parent.parent
 SIZES = {"full": {"frames": 24, "config": "paper", "steps": 20, "arch": "resnet101", "size": 224, "presize": 460,
                   "per_class": 40, "bs": 16},
          "tiny": {"frames": 8, "config": "small", "steps": 2, "arch": "resnet18", "size": 32, "presize": 40,
@@ -68,15 +68,15 @@ PARTS = {"voxelnet": voxelnet_part, "classifier": classifier_part}
 
 
 def main(argv=None):
-    p = command_parser("python gpu_check.py",
+    p = command_parser("python -m tools.gpu_check",
                        "The GPU check: a short VoxelNet training at the paper grid and one classifier run at "
                        "224 px, each in its own process, printing time per step, peak memory and precision.",
-                       "python gpu_check.py --json gpu_check.json --benchmarks-md")
+                       "python -m tools.gpu_check --json gpu_check.json --benchmarks-md")
     p.add_argument("--json", required=True, help="write the figures here")
     p.add_argument("--tiny", action="store_true", help="small sizes (a CPU test of the script itself)")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="auto",
-                   help="compute precision of both parts; auto: bf16 on a GPU that has it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively (AMX, AVX-512 BF16), else fp32")
-    p.add_argument("--benchmarks-md", action="store_true", help="also add the figures to BENCHMARKS.md")
+                   help=f"compute precision of both parts; {PRECISION_AUTO}")
+    p.add_argument("--benchmarks-md", action="store_true", help="also file the figures in docs/benchmarks.md (tools.benchmarks)")
     p.add_argument("--part", choices=list(PARTS), help=argparse.SUPPRESS)      # the child processes
     p.add_argument("--work", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -94,7 +94,7 @@ def main(argv=None):
         results = {"command": "gpu_check", "sizes": "tiny" if args.tiny else "full"}
         for part in PARTS:
             out = work / f"{part}.json"
-            cmd = [sys.executable, "-u", str(Path(__file__).resolve()), "--part", part, "--work", str(work),
+            cmd = [sys.executable, "-u", "-m", "tools.gpu_check", "--part", part, "--work", str(work),
                    "--json", str(out)] + (["--tiny"] if args.tiny else []) + \
                   ["--precision", args.precision]
             proc = subprocess.run(cmd, cwd=REPO)
@@ -105,8 +105,8 @@ def main(argv=None):
             print(f"{part}: {json.dumps(results[part])}", flush=True)
     write_text_atomic(args.json, json.dumps(results, indent=2))
     if args.benchmarks_md:
-        from benchmarks import update_benchmarks_md
-        update_benchmarks_md(args.json)
+        from tools.benchmarks import file_results
+        file_results([args.json])
     return 0
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from kitti.io import write_text_atomic
 
-REPO = Path(__file__).resolve().parent
+REPO = Path(__file__).resolve().parent.parent
 CACHE = REPO / ".cache" / "demo"
 FRAMES = 130
 DEMO_VERSION = 9             # raise it when the demo's models or recipe change: older caches are retrained
