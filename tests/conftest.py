@@ -78,6 +78,12 @@ def run_module(*args, timeout=900):
                           timeout=timeout, env=env)
 
 
+def fusion_cli(*args):
+    """python fusion.py ARGS in a subprocess from the repository root."""
+    return subprocess.run([sys.executable, "fusion.py", *map(str, args)], cwd=REPO, capture_output=True, text=True,
+                          timeout=600)
+
+
 @pytest.fixture(scope="session")
 def small_run(sample_root, tmp_path_factory):
     """The `small` VoxelNet trained for 8 epochs on the six real sample frames."""

@@ -1,6 +1,5 @@
 """Geometry between LiDAR, camera and image, checked against the real labels."""
 import numpy as np
-import pytest
 
 import kitti
 from kitti.geometry import camera_bev_rects, lidar_bev_rects

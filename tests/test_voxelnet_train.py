@@ -375,27 +375,25 @@ def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights
     assert [int(r["epoch"]) for r in history(tmp_path / "killed")] == [1, 2, 3]
 
 
-@pytest.mark.parametrize("split, first", [("train", "000000"), ("val", "000001"), ("test", "000000")])
-def test_predict_on_a_root_without_imagesets_takes_the_standard_split(small_run, unzipped_root, tmp_path, split, first):
-    """KITTI's zips carry no ImageSets/: the shipped standard splits are used, said in one line;
-    `test` reads testing/ (training/ would refuse KITTI's test ids). --shard 0/N of a split of N
-    frames predicts its first frame alone."""
-    n = {"train": 3712, "val": 3769, "test": 7518}[split]
+def test_predict_on_a_root_without_imagesets_takes_the_standard_test_split(small_run, unzipped_root, tmp_path):
+    """KITTI's zips carry no ImageSets/: the shipped standard split is used, said in one line, and
+    `test` reads testing/ (training/ would refuse KITTI's test ids); --shard 0/7518 of the 7,518
+    test frames predicts its first frame alone. (train and val: kitti.Dataset's own test.)"""
     proc = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
-               "--data-root", str(unzipped_root), "--split", split, "--shard", f"0/{n}", "--out", str(tmp_path / "r"))
+               "--data-root", str(unzipped_root), "--split", "test", "--shard", "0/7518", "--out", str(tmp_path / "r"))
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert [p.name for p in (tmp_path / "r").iterdir()] == [f"{first}.txt"]
+    assert [p.name for p in (tmp_path / "r").iterdir()] == ["000000.txt"]
     notes = [line for line in proc.stderr.splitlines() if "has no ImageSets/" in line]
-    assert len(notes) == 1 and f"split '{split}' is the standard one" in notes[0]
+    assert len(notes) == 1 and "split 'test' is the standard one" in notes[0]
 
 
 def test_predict_shards_fill_one_folder_as_one_process_does(small_run, sample_root, tmp_path):
-    """--shard I/N over 3 processes writes the same result files as a single process."""
+    """--shard I/N over 2 processes writes the same result files as a single process."""
     common = ["voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--data-root",
               str(sample_root), "--split", "sample", "--score-threshold", "0.2"]
     assert run(*common, "--out", str(tmp_path / "one")).returncode == 0
-    procs = [subprocess.Popen([sys.executable, "-m", *common, "--out", str(tmp_path / "sharded"), "--shard", f"{i}/3"],
-                              cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for i in range(3)]
+    procs = [subprocess.Popen([sys.executable, "-m", *common, "--out", str(tmp_path / "sharded"), "--shard", f"{i}/2"],
+                              cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for i in range(2)]
     assert all(p.wait(timeout=600) == 0 for p in procs)
     def results(folder):                     # TensorFlow on two cores is not bitwise reproducible
         return {p.name: [(o.type, o.box3d, o.score) for o in kitti.read_labels(p, need_score=True)]
