@@ -9,8 +9,8 @@ from conftest import fusion_cli, run_module
 # A ResNet-18 from scratch that fits the nine crops of the six frames. Seed 10 puts the 22-px car
 # of 000001 (not moderate) in the 20% validation split; the default seed would hold out the
 # moderate car of 000003, which a classifier "trained on those frames" should have seen.
-FITTED_CLASSIFIER = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "30", "--stage1-lr", "3e-3",
-                     "--stage2-epochs", "4", "--batch-size", "4", "--presize", "64", "--size", "48", "--lr-find-iters", "10",
+FITTED_CLASSIFIER = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "40", "--stage1-lr", "3e-3",
+                     "--stage2-epochs", "5", "--batch-size", "4", "--presize", "64", "--size", "48", "--lr-find-iters", "10",
                      "--seed", "10", "--workers", "0"]
 
 
@@ -20,8 +20,8 @@ def fitted(sample_root, tmp_path_factory):
     grid, Adam, each frame's BatchNorm statistics, for fitting few frames; 300 steps) and a
     ResNet-18 on the frames' crops. On a 2-core EPYC, 20 and 30 VoxelNet epochs
     found the five moderate objects inside the grid, 24 scored the car of 000003 at 0.9914, under
-    the config's 0.992 (eq. 1.8's saturated scores); 30 and 20 first-stage classifier epochs name
-    them, 15 do not."""
+    the config's 0.992 (eq. 1.8's saturated scores). The classifier's naming varies with its
+    length as much (30 + 4 epochs misnamed a car, 20 + 3 did not): 40 + 5, as long measured."""
     root = tmp_path_factory.mktemp("fitted")
     proc = run_module("voxelnet_keras.train", "--config", "demo_fit", "--data-root", str(sample_root), "--split", "sample",
                       "--out", str(root / "voxelnet"), "--epochs", "50", "--batch-size", "1", "--no-augment")
