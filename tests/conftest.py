@@ -20,10 +20,17 @@ def native_bf16():
         pytest.skip("this CPU emulates bf16 (no AMX or AVX-512 BF16): --precision auto uses fp32 here")
 
 
+# The longest files first, so that the two test workers (pytest.ini: a file to each) finish together
+# instead of one starting the 5-minute fitted fixture when the other is nearly done (docs/performance.md).
+LONGEST_FILES_FIRST = ("test_fused_system.py", "test_notebooks.py")
+
+
 def pytest_collection_modifyitems(items):
     for item in items:
         if TRAINING_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.slow)
+    rank = {name: k for k, name in enumerate(LONGEST_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))       # stable: the rest keep their order
 
 
 @pytest.fixture(scope="session")
