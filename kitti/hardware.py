@@ -44,7 +44,5 @@ SHOWN_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")    # wh
 
 def cpu_summary():
     """The CPU's model and the flags that decide its matrix-product speed, for a benchmark's record."""
-    fields = cpu_fields()
-    flags = frozenset(fields.get("flags", "").split())
-    return {"model": fields.get("model name", "unknown CPU"), "flags": [f for f in SHOWN_FLAGS if f in flags],
-            "auto_precision": cpu_precision(flags)}
+    flags = cpu_flags()
+    return {"model": cpu_model(), "flags": [f for f in SHOWN_FLAGS if f in flags], "auto_precision": cpu_precision(flags)}
