@@ -199,9 +199,13 @@ def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chi
         row = {"epoch": epoch, **trainer.train_epoch(source, ids, epoch, lr, frozen), "lr": lr}
         print(f"  positives' mean score {row['pos_score']:.3f}, negatives above {threshold:g}: "
               f"{100 * row['neg_above']:.3f}%")
-        if chief and val_ids and (epoch % args.val_every == 0 or epoch == epochs):
-            with trainer.averaged():
-                row.update(trainer.validate(val_source, val_ids if epoch == epochs else val_subset))
+        validated = chief and val_ids and (epoch % args.val_every == 0 or epoch == epochs)
+        if chief:
+            with trainer.averaged():        # validation scores, and inference runs on, the moving average
+                if validated:
+                    row.update(trainer.validate(val_source, val_ids if epoch == epochs else val_subset))
+                save_weights_atomic(trainer.model, out / "voxelnet.weights.h5")
+        if validated:
             print(f"  val_loss {row['val_loss']:.4f}  val_cls {row['val_cls_loss']:.4f}  val_reg {row['val_reg_loss']:.4f}"
                   f"  val positives' mean score {row['val_pos_score']:.3f}, negatives above {threshold:g}: "
                   f"{100 * row['val_neg_above']:.3f}%, boxes per frame {row['val_boxes_per_frame']:.1f} (before the cap),"
@@ -211,8 +215,6 @@ def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chi
             for key in TENSORBOARD_KEYS & row.keys():
                 tf.summary.scalar(key, row[key], step=epoch)
         if chief:
-            with trainer.averaged():                          # inference runs on the average
-                save_weights_atomic(trainer.model, out / "voxelnet.weights.h5")
             write_csv_atomic(out / "history.csv", history, HISTORY_FIELDS)
             plot_history(history, out / "loss.png")
         trainer.end_epoch(epoch)
