@@ -1,8 +1,11 @@
 """TensorFlow and Keras, imported once, on first use of `tf`, with TensorFlow's C++ start-up notices
 (oneDNN, CUDA probing on machines without a GPU) kept off stderr, so command-line errors stay one
-line. `use_cpu_devices(n)` before that splits the CPU into n logical devices (train --cpu-replicas)."""
+line, and glibc's malloc set to reuse the freed memory of each step's tensors (kitti.memory).
+`use_cpu_devices(n)` before that splits the CPU into n logical devices (train --cpu-replicas)."""
 import os
 import sys
+
+from kitti.memory import keep_freed_memory
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
@@ -18,6 +21,7 @@ def use_cpu_devices(n):
 
 
 def _import_quietly():
+    keep_freed_memory()
     sys.stderr.flush()
     saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 2)
