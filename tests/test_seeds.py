@@ -1,0 +1,41 @@
+"""tools.seeds: the threshold comes from val, the figures from test, the spread over seeds as sample sd."""
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SAMPLE = Path(__file__).resolve().parents[2] / "shared" / "kitti_sample"
+
+
+def test_the_summary_is_the_mean_and_sample_sd_of_the_seeds():
+    from tools.seeds import summary
+    rows = [{"threshold": t, "moderate": m, "auroc": None, "per_class": {"Car": c}}
+            for t, m, c in ((0.4, 53.5, 20.0), (0.5, 46.6, 30.0), (0.6, 42.3, 40.0))]
+    stats = summary(rows)
+    assert stats["moderate"]["mean"] == pytest.approx(47.4667, abs=1e-4)
+    assert stats["moderate"]["sd"] == pytest.approx(np.sqrt((6.0333 ** 2 + 0.8667 ** 2 + 5.1667 ** 2) / 2), abs=1e-3)
+    assert stats["moderate"]["min"] == 42.3 and stats["AP Car"]["mean"] == 30.0 and stats["AP Car"]["sd"] == 10.0
+    assert "auroc" not in stats                      # a column some seed could not compute is left out
+
+
+def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it():
+    """Every labelled object of the five classes detected exactly, scored 0.8-0.9, and one box 40 m
+    away at 0.2 in each frame: val's best F1 keeps the moderate objects and drops the strays, so
+    test's moderate AP is 100 with no stray among its boxes, and every match outscores every stray."""
+    from kitti.eval import PAPER
+    from kitti.io import KITTI_TYPES, read_labels
+    from tools.seeds import seed_figures
+    ids = (SAMPLE / "ImageSets" / "sample.txt").read_text().split()
+    # 14 copies of the six frames (6 moderate objects each, 3 of them cars): 42 moderate cars, over the
+    # devkit's 41 recall samples (fewer cap R11's AP)
+    gts = [read_labels(SAMPLE / "training" / "label_2" / f"{i}.txt", types=KITTI_TYPES) for i in ids] * 14
+    dets = [[dataclasses.replace(g, score=0.9 - 0.01 * k - 1e-4 * n) for k, g in enumerate(frame) if g.type in PAPER]
+            + [dataclasses.replace(frame[0], x=frame[0].x + 40.0, score=0.2)] for n, frame in enumerate(gts)]
+    figures = seed_figures((gts, dets), (gts, dets))
+    assert 0.2 < figures["threshold"] <= 0.9
+    assert figures["moderate"] == pytest.approx(100.0) and figures["val_moderate"] == pytest.approx(100.0)
+    assert figures["auroc"] == 1.0
+    objects = sum(g.type in PAPER for frame in gts for g in frame)
+    assert 0 < figures["boxes_per_frame"] <= objects / len(gts)
+    assert figures["per_class"]["Car"] == pytest.approx(100.0)

@@ -1,0 +1,132 @@
+"""A detector recipe measured the honest way: trained under several seeds, each seed's score
+threshold chosen on val, every reported figure from test.
+
+python -m tools.seeds --config demo --data-root S --out R --seeds 0 1 2
+
+Per seed, in R/seed<N>/ (each step skipped where its output is already there, so a rerun resumes):
+train (`voxelnet_keras.train`, itself resumable), predict val and test with every box scored at
+least CANDIDATE_SCORE, pick the threshold of the best F1 on val's moderate class-agnostic BEV curve,
+and score test at that threshold: moderate BEV AP R11 of the paper protocol (easy / moderate /
+hard), the protocol's per-class moderate BEV AP of the same boxes, and the AUROC of matched
+boxes' scores against false positives' over the candidates. Prints one row per seed and the mean
++- sd (sample) of each column; writes R/summary.json.
+"""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from kitti.cli import command_parser, fail
+from kitti.eval import PAPER, evaluate_frames, load_folders, operating_points, score_separation
+from kitti.io import write_text_atomic
+
+CANDIDATE_SCORE = 0.05          # predicted boxes kept for choosing the threshold and for the AUROC
+CLASSES = tuple(PAPER)          # the paper's five classes, each scored at its own IoU
+
+
+def above(dets, threshold):
+    """Each frame's detections scored at least `threshold`."""
+    return [[d for d in frame if d.score >= threshold] for frame in dets]
+
+
+def seed_figures(val, test):
+    """val, test: (ground truth, candidate detections) per frame. The threshold of val's best F1 and
+    test's figures at it."""
+    threshold = operating_points(*val)["best_f1_threshold"]
+    gts, dets = test
+    kept = above(dets, threshold)
+    scored = evaluate_frames(gts, kept, "paper")["r11"]
+    paper = scored["All"]["bev"]
+    val_moderate = evaluate_frames(val[0], above(val[1], threshold), "paper")["r11"]["All"]["bev"][1]
+    separation = score_separation(gts, dets)
+    return {"threshold": threshold, "val_moderate": val_moderate, "easy": paper[0], "moderate": paper[1],
+            "hard": paper[2], "per_class": {c: scored[c]["bev"][1] for c in CLASSES},
+            "auroc": separation["auroc"], "boxes_per_frame": sum(map(len, kept)) / max(len(kept), 1)}
+
+
+def summary(rows):
+    """Mean and sample sd (n - 1) of every number of the seeds' rows, the per-class ones included."""
+    def flat(row):
+        return {**{k: v for k, v in row.items() if k != "per_class"}, **{f"AP {c}": v for c, v in row["per_class"].items()}}
+    table = [flat(r) for r in rows]
+    keys = [k for k in table[0] if all(isinstance(t[k], (int, float)) for t in table)]
+    values = {k: np.array([t[k] for t in table], dtype=np.float64) for k in keys}
+    return {k: {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else None,
+                "min": float(v.min())} for k, v in values.items()}
+
+
+def run(module, *args):
+    """python -m MODULE ARGS; a failure stops the command with the step's name."""
+    proc = subprocess.run([sys.executable, "-m", module, *map(str, args)])
+    if proc.returncode:
+        fail(f"{module} {' '.join(map(str, args))} exited with status {proc.returncode}")
+
+
+def measure_seed(args, seed):
+    folder = Path(args.out) / f"seed{seed}"
+    weights = folder / "voxelnet.weights.h5"
+    run("voxelnet_keras.train", "--config", args.config, "--data-root", args.data_root, "--split", args.train_split,
+        "--val-split", args.val_split, "--val-every", args.val_every, "--val-frames", args.val_frames,
+        "--out", folder, "--seed", seed)
+    labels = Path(args.data_root) / "training" / "label_2"
+    loaded = {}
+    for split in (args.val_split, args.test_split):
+        predicted = folder / f"candidates_{split}"
+        if not (predicted / "done").is_file():
+            run("voxelnet_keras.predict", "--weights", weights, "--data-root", args.data_root, "--split", split,
+                "--out", predicted, "--score-threshold", CANDIDATE_SCORE)
+            (predicted / "done").touch()
+        _, gts, dets = load_folders(labels, predicted, split)
+        loaded[split] = (gts, dets)
+    return {"seed": seed, **seed_figures(loaded[args.val_split], loaded[args.test_split])}
+
+
+def format_row(name, row, fmt):
+    return (f"{name:<6} {fmt(row['threshold'], 3):>9} {fmt(row['val_moderate'], 1):>7}  "
+            f"{fmt(row['easy'], 1)} / {fmt(row['moderate'], 1)} / {fmt(row['hard'], 1)}  "
+            + " ".join(f"{fmt(row['per_class'][c], 1):>6}" for c in ("Car", "Van", "Truck", "Pedestrian", "Cyclist"))
+            + f"  {fmt(row['auroc'], 3):>6} {fmt(row['boxes_per_frame'], 1):>5}")
+
+
+def main(argv=None):
+    p = command_parser("python -m tools.seeds",
+                       "Train a VoxelNet config under several seeds, choose each seed's score threshold on val "
+                       "(best F1) and score test at it: moderate BEV AP (R11, paper protocol), per class and "
+                       "class-agnostic, and the AUROC; prints each seed and the mean +- sd, writes OUT/summary.json.",
+                       "python -m tools.seeds --config demo --data-root data/synth --out runs/demo_seeds --seeds 0 1 2")
+    p.add_argument("--config", default="demo", help="built-in config name or a JSON file")
+    p.add_argument("--data-root", required=True, help="KITTI root with the train, val and test splits "
+                                                       "(python -m kitti.synth --frames 450)")
+    p.add_argument("--out", required=True, help="folder of the seeds' runs (OUT/seed<N>/) and summary.json")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    p.add_argument("--train-split", default="train")
+    p.add_argument("--val-split", default="val", help="the split thresholds are chosen on")
+    p.add_argument("--test-split", default="test", help="the split every figure comes from")
+    p.add_argument("--val-every", type=int, default=5, help="validate during training after every N-th epoch")
+    p.add_argument("--val-frames", type=int, default=30, help="frames of those validations (the last: all)")
+    args = p.parse_args(argv)
+    try:
+        rows = [measure_seed(args, seed) for seed in args.seeds]
+    except (FileNotFoundError, ValueError) as err:
+        fail(err)
+    result = {"config": args.config, "data_root": str(args.data_root), "seeds": rows, "summary": summary(rows)}
+    write_text_atomic(Path(args.out) / "summary.json", json.dumps(result, indent=2))
+    print("seed   threshold val mod  test easy / moderate / hard   Car    Van  Truck    Ped    Cyc   AUROC boxes")
+    number = lambda v, digits: "-" if v is None else f"{v:.{digits}f}"
+    for row in rows:
+        print(format_row(str(row["seed"]), row, number))
+    stats = result["summary"]
+    mean_row = {k: stats[k]["mean"] for k in stats if not k.startswith("AP ")}
+    mean_row["per_class"] = {c: stats[f"AP {c}"]["mean"] for c in CLASSES}
+    print(format_row("mean", mean_row, number))
+    sd_row = {k: stats[k]["sd"] for k in stats if not k.startswith("AP ")}
+    sd_row["per_class"] = {c: stats[f"AP {c}"]["sd"] for c in CLASSES}
+    print(format_row("sd", sd_row, number))
+    print(f"lowest test moderate: {stats['moderate']['min']:.1f}; summary in {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
