@@ -156,8 +156,10 @@ def test_an_older_run_config_is_upgraded_in_one_place_or_refused(tmp_path):
     assert upgraded["loss"]["classification"] == "eq_1_8" and upgraded["voxel_offsets"] == ["mean"]
     assert upgraded["train"]["ema_decay"] is None
     assert upgraded["rpn"] == load_config("demo")["rpn"]               # what it had is kept
-    (tmp_path / "v2.json").write_text(json.dumps(older(load_config("demo"), 2)))
-    assert load_config(str(tmp_path / "v2.json")) == load_config("demo")       # 2 lacks only the average
+    demo = load_config("demo")
+    (tmp_path / "v2.json").write_text(json.dumps(older(demo, 2)))
+    # 2 lacks only the average, which that code did not keep
+    assert load_config(str(tmp_path / "v2.json")) == {**demo, "train": {**demo["train"], "ema_decay": None}}
     (tmp_path / "future.json").write_text(json.dumps({**load_config("demo"), "version": 9}))
     with pytest.raises(ValueError, match="config version 9; this code reads versions 1 to 3"):
         load_config(str(tmp_path / "future.json"))
