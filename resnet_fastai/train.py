@@ -13,6 +13,7 @@ from pathlib import Path
 
 from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int
 from kitti.io import write_atomic, write_csv_atomic, write_text_atomic
+from kitti.memory import keep_freed_memory
 from kitti.runs import prepare_run_dir
 
 from .distributed import broadcast_from_rank0, ddp, is_rank0, on_rank0_alone, start_processes, world
@@ -230,6 +231,7 @@ def main(argv=None):
     if not crops.is_dir() or not any(p.is_dir() for p in crops.iterdir()):
         fail(f"--crops {crops} is not a folder of class subfolders "
                  "(make one with `python -m resnet_fastai.crops`)")
+    keep_freed_memory()                     # before torch's first tensors (kitti.memory)
     from fastai.vision.all import set_seed
     from .inference import pick_device, resolve_precision
     from .plots import plot_confusion
