@@ -76,7 +76,7 @@ def parse_args(argv=None):
     p.add_argument("--low-light-study", action="store_true", help="with --split: accuracy and AP against darkness")
     p.add_argument("--demo", action="store_true",
                    help=f"synthetic KITTI and two small models, made on first use and cached in {DEMO_CACHE.relative_to(REPO)} (the first "
-                        "run trains both on the CPU: about 15 minutes on 2 cores with AMX, 40 on older ones; later runs take seconds); "
+                        "run trains both on the CPU: 10-15 minutes on 2 cores (AMX Xeon, AMD EPYC), up to 40 on older ones; later runs take seconds); "
                         f"shows frame {DEMO_FRAME} unless --frame or --split says otherwise")
     p.add_argument("--demo-cache", metavar="DIR", type=out_folder,
                    help=f"where --demo keeps its data and models (default: {DEMO_CACHE.relative_to(REPO)} in the clone; "

@@ -61,7 +61,7 @@ colab.check_gpu(run_on_cpu=RUN_ON_CPU or SMOKE)'''
 
 NOTEBOOKS = {
     "00_demo.ipynb": [
-        "# 0. The demo\nNo KITTI and no weights: `fusion.py --demo` writes synthetic KITTI, trains a small VoxelNet and a ResNet-18 on it (13-40 minutes the first time on a 2-core CPU, by its kind; a GPU runtime is not needed), caches them on Drive and fuses frame 000123. Later runs take seconds.",
+        "# 0. The demo\nNo KITTI and no weights: `fusion.py --demo` writes synthetic KITTI, trains a small VoxelNet and a ResNet-18 on it (10-40 minutes the first time on a 2-core CPU, by its kind; a GPU runtime is not needed), caches them on Drive and fuses frame 000123. Later runs take seconds.",
         SETUP, PARAMS,
         '''CACHE = os.path.join(WORK, "demo")     # on Drive: the trained demo survives the VM
 if SMOKE:   # the smoke test's own small runs (notebooks 01-03) stand in for the demo's 15-minute training
