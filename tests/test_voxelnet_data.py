@@ -357,7 +357,7 @@ def test_a_misspelt_config_key_is_an_error_naming_the_nearest(tmp_path):
         with pytest.raises(ValueError, match=re.escape(needle)):
             load_config(path)
     for name in ("paper", "small", "demo", "demo_fit"):                  # the built-in ones are all valid
-        assert load_config(name)["train"]["optimizer"] in ("sgd", "adam")
+        assert load_config(name)["train"]["optimizer"] in ("sgd", "adam", "adamw")
 
 
 def test_nms_with_the_circle_test_equals_plain_greedy_nms():
