@@ -21,11 +21,12 @@ def test_the_summary_is_the_mean_and_sample_sd_of_the_seeds():
 
 def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it():
     """Every labelled object of the five classes detected exactly, scored 0.8-0.9, and one box 40 m
-    away at 0.2 in each frame: val's best F1 keeps the moderate objects and drops the strays, so
-    test's moderate AP is 100 with no stray among its boxes, and every match outscores every stray."""
+    away at 0.2 in each frame: the threshold that keeps val's AP (bisected; here checked against
+    every grid step) keeps the moderate objects and drops the strays, so test's moderate AP is 100
+    with no stray among its boxes, and every match outscores every stray."""
     from kitti.eval import PAPER
     from kitti.io import KITTI_TYPES, read_labels
-    from tools.seeds import seed_figures
+    from tools.seeds import above, moderate_ap, seed_figures
     ids = (SAMPLE / "ImageSets" / "sample.txt").read_text().split()
     # 14 copies of the six frames (6 moderate objects each, 3 of them cars): 42 moderate cars, over the
     # devkit's 41 recall samples (fewer cap R11's AP)
@@ -33,6 +34,9 @@ def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it():
     dets = [[dataclasses.replace(g, score=0.9 - 0.01 * k - 1e-4 * n) for k, g in enumerate(frame) if g.type in PAPER]
             + [dataclasses.replace(frame[0], x=frame[0].x + 40.0, score=0.2)] for n, frame in enumerate(gts)]
     figures = seed_figures((gts, dets), (gts, dets))
+    grid = np.round(np.arange(0.05, 1.0, 0.01), 6)
+    full = moderate_ap(gts, dets)
+    assert figures["threshold"] == max(t for t in grid if moderate_ap(gts, above(dets, t)) >= full - 1e-9)
     assert 0.2 < figures["threshold"] <= 0.9
     assert figures["moderate"] == pytest.approx(100.0) and figures["val_moderate"] == pytest.approx(100.0)
     assert figures["auroc"] == 1.0

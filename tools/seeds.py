@@ -5,8 +5,8 @@ python -m tools.seeds --config demo --data-root S --out R --seeds 0 1 2
 
 Per seed, in R/seed<N>/ (each step skipped where its output is already there, so a rerun resumes):
 train (`voxelnet_keras.train`, itself resumable), predict val and test with every box scored at
-least CANDIDATE_SCORE, pick the threshold of the best F1 on val's moderate class-agnostic BEV curve,
-and score test at that threshold: moderate BEV AP R11 of the paper protocol (easy / moderate /
+least CANDIDATE_SCORE, pick the threshold on val (the highest on a 0.01 grid that keeps val's
+moderate BEV AP: the boxes it drops cost no AP there), and score test at that threshold: moderate BEV AP R11 of the paper protocol (easy / moderate /
 hard), the protocol's per-class moderate BEV AP of the same boxes, and the AUROC of matched
 boxes' scores against false positives' over the candidates. Prints one row per seed and the mean
 +- sd (sample) of each column; writes R/summary.json.
@@ -19,10 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from kitti.cli import command_parser, fail
-from kitti.eval import PAPER, evaluate_frames, load_folders, operating_points, score_separation
+from kitti.eval import (PAPER, PAPER_DONTCARE_OVERLAP, average_precision, evaluate_frames, flatten, load_folders,
+                        precision_curves, score_separation)
 from kitti.io import write_text_atomic
 
 CANDIDATE_SCORE = 0.05          # predicted boxes kept for choosing the threshold and for the AUROC
+THRESHOLD_STEP = 0.01           # the grid the threshold is chosen on
 CLASSES = tuple(PAPER)          # the paper's five classes, each scored at its own IoU
 
 
@@ -31,18 +33,37 @@ def above(dets, threshold):
     return [[d for d in frame if d.score >= threshold] for frame in dets]
 
 
+def moderate_ap(gts, dets):
+    """Moderate BEV AP (R11) of the paper protocol, class-agnostic."""
+    curve, _ = precision_curves(flatten(gts, dets), "All", 1, "bev", "paper", PAPER_DONTCARE_OVERLAP)
+    return float(average_precision(curve, 11))
+
+
+def keeping_threshold(gts, dets):
+    """The highest threshold on the THRESHOLD_STEP grid at which the moderate AP is still that of every
+    candidate. The AP cannot rise with the threshold (dropping the lowest-scored boxes only cuts the
+    curve's far end), so the grid is bisected."""
+    grid = np.round(np.arange(CANDIDATE_SCORE, 1.0, THRESHOLD_STEP), 6)
+    full = moderate_ap(gts, dets)
+    low, high = 0, len(grid)                 # grid[low] keeps the AP; grid[high] (past the end) may not
+    while high - low > 1:
+        mid = (low + high) // 2
+        low, high = (mid, high) if moderate_ap(gts, above(dets, grid[mid])) >= full - 1e-9 else (low, mid)
+    return float(grid[low])
+
+
 def seed_figures(val, test):
-    """val, test: (ground truth, candidate detections) per frame. The threshold of val's best F1 and
+    """val, test: (ground truth, candidate detections) per frame. The threshold chosen on val and
     test's figures at it."""
-    threshold = operating_points(*val)["best_f1_threshold"]
+    threshold = keeping_threshold(*val)
     gts, dets = test
     kept = above(dets, threshold)
     scored = evaluate_frames(gts, kept, "paper")["r11"]
     paper = scored["All"]["bev"]
-    val_moderate = evaluate_frames(val[0], above(val[1], threshold), "paper")["r11"]["All"]["bev"][1]
     separation = score_separation(gts, dets)
-    return {"threshold": threshold, "val_moderate": val_moderate, "easy": paper[0], "moderate": paper[1],
-            "hard": paper[2], "per_class": {c: scored[c]["bev"][1] for c in CLASSES},
+    return {"threshold": threshold, "val_moderate": moderate_ap(val[0], above(val[1], threshold)),
+            "easy": paper[0], "moderate": paper[1], "hard": paper[2],
+            "per_class": {c: scored[c]["bev"][1] for c in CLASSES},
             "auroc": separation["auroc"], "boxes_per_frame": sum(map(len, kept)) / max(len(kept), 1)}
 
 
@@ -93,7 +114,7 @@ def format_row(name, row, fmt):
 def main(argv=None):
     p = command_parser("python -m tools.seeds",
                        "Train a VoxelNet config under several seeds, choose each seed's score threshold on val "
-                       "(best F1) and score test at it: moderate BEV AP (R11, paper protocol), per class and "
+                       "(the highest that keeps its moderate BEV AP) and score test at it: moderate BEV AP (R11, paper protocol), per class and "
                        "class-agnostic, and the AUROC; prints each seed and the mean +- sd, writes OUT/summary.json.",
                        "python -m tools.seeds --config demo --data-root data/synth --out runs/demo_seeds --seeds 0 1 2")
     p.add_argument("--config", default="demo", help="built-in config name or a JSON file")
