@@ -6,10 +6,11 @@ python -m tools.seeds --config demo --data-root S --out R --seeds 0 1 2
 Per seed, in R/seed<N>/ (each step skipped where its output is already there, so a rerun resumes):
 train (`voxelnet_keras.train`, itself resumable), predict val and test with every box scored at
 least CANDIDATE_SCORE, pick the threshold on val (the highest on a 0.01 grid that keeps val's
-moderate BEV AP: the boxes it drops cost no AP there), and score test at that threshold: moderate BEV AP R11 of the paper protocol (easy / moderate /
-hard), the protocol's per-class moderate BEV AP of the same boxes, and the AUROC of matched
-boxes' scores against false positives' over the candidates. Prints one row per seed and the mean
-+- sd (sample) of each column; writes R/summary.json.
+moderate BEV AP: the boxes it drops cost no AP there), and score test at that threshold: moderate
+BEV AP R11 of the paper protocol (easy / moderate / hard, and the moderate AP of every candidate,
+no threshold), each class's moderate BEV AP, and the AUROC of matched boxes' scores against false
+positives' over the candidates. Prints one row per seed and the mean +- sd (sample) of each
+column; writes R/summary.json.
 """
 import json
 import subprocess
@@ -62,7 +63,7 @@ def seed_figures(val, test):
     paper = scored["All"]["bev"]
     separation = score_separation(gts, dets)
     return {"threshold": threshold, "val_moderate": moderate_ap(val[0], above(val[1], threshold)),
-            "easy": paper[0], "moderate": paper[1], "hard": paper[2],
+            "easy": paper[0], "moderate": paper[1], "hard": paper[2], "moderate_candidates": moderate_ap(gts, dets),
             "per_class": {c: scored[c]["bev"][1] for c in CLASSES},
             "auroc": separation["auroc"], "boxes_per_frame": sum(map(len, kept)) / max(len(kept), 1)}
 
@@ -106,7 +107,7 @@ def measure_seed(args, seed):
 
 def format_row(name, row, fmt):
     return (f"{name:<6} {fmt(row['threshold'], 3):>9} {fmt(row['val_moderate'], 1):>7}  "
-            f"{fmt(row['easy'], 1)} / {fmt(row['moderate'], 1)} / {fmt(row['hard'], 1)}  "
+            f"{fmt(row['easy'], 1)} / {fmt(row['moderate'], 1)} / {fmt(row['hard'], 1)} {fmt(row['moderate_candidates'], 1):>6}  "
             + " ".join(f"{fmt(row['per_class'][c], 1):>6}" for c in ("Car", "Van", "Truck", "Pedestrian", "Cyclist"))
             + f"  {fmt(row['auroc'], 3):>6} {fmt(row['boxes_per_frame'], 1):>5}")
 
@@ -134,7 +135,8 @@ def main(argv=None):
         fail(err)
     result = {"config": args.config, "data_root": str(args.data_root), "seeds": rows, "summary": summary(rows)}
     write_text_atomic(Path(args.out) / "summary.json", json.dumps(result, indent=2))
-    print("seed   threshold val mod  test easy / moderate / hard   Car    Van  Truck    Ped    Cyc   AUROC boxes")
+    print("seed   threshold val mod  test easy / moderate / hard (all candidates)   Car    Van  Truck    Ped    Cyc"
+          "   AUROC boxes")
     number = lambda v, digits: "-" if v is None else f"{v:.{digits}f}"
     for row in rows:
         print(format_row(str(row["seed"]), row, number))
