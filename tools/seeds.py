@@ -65,7 +65,9 @@ def seed_figures(val, test):
     return {"threshold": threshold, "val_moderate": moderate_ap(val[0], above(val[1], threshold)),
             "easy": paper[0], "moderate": paper[1], "hard": paper[2], "moderate_candidates": moderate_ap(gts, dets),
             "per_class": {c: scored[c]["bev"][1] for c in CLASSES},
-            "auroc": separation["auroc"], "boxes_per_frame": sum(map(len, kept)) / max(len(kept), 1)}
+            "auroc": separation["auroc"], "matched_median_score": separation["matched_median_score"],
+            "false_positive_median_score": separation["false_positive_median_score"],
+            "boxes_per_frame": sum(map(len, kept)) / max(len(kept), 1)}
 
 
 def summary(rows):
