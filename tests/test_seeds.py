@@ -43,3 +43,15 @@ def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it():
     objects = sum(g.type in PAPER for frame in gts for g in frame)
     assert 0 < figures["boxes_per_frame"] <= objects / len(gts)
     assert figures["per_class"]["Car"] == pytest.approx(100.0)
+
+
+def test_a_split_without_labels_is_refused_before_any_training(tmp_path, capsys):
+    """The sample root's train split lists KITTI's 3,712 ids, of which six have files here: one line
+    naming the split and the first frame without a label, exit status 2, nothing trained."""
+    from tools.seeds import main
+    with pytest.raises(SystemExit) as exit_:
+        main(["--data-root", str(SAMPLE), "--out", str(tmp_path / "runs")])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: split 'train' of ") and "without a label file" in err and "\n" not in err
+    assert not (tmp_path / "runs").exists()

@@ -88,6 +88,17 @@ def run(module, *args):
         fail(f"{module} {' '.join(map(str, args))} exited with status {proc.returncode}")
 
 
+def check_splits(root, splits):
+    """Every split listed and labelled in `root` before the first seed trains (an hour on a CPU)."""
+    import kitti
+    for split in splits:
+        data = kitti.Dataset(root)
+        missing = [f for f in data.ids(split) if not data.has_labels(f)]
+        if missing:
+            raise FileNotFoundError(f"split {split!r} of {root}: {len(missing)} frame(s) without a label file in "
+                                    f"{data.part / 'label_2'} (first: {missing[0]}); every figure needs labels")
+
+
 def measure_seed(args, seed):
     folder = Path(args.out) / f"seed{seed}"
     weights = folder / "voxelnet.weights.h5"
@@ -132,6 +143,7 @@ def main(argv=None):
     p.add_argument("--val-frames", type=int, default=30, help="frames of those validations (the last: all)")
     args = p.parse_args(argv)
     try:
+        check_splits(args.data_root, (args.train_split, args.val_split, args.test_split))
         rows = [measure_seed(args, seed) for seed in args.seeds]
     except (FileNotFoundError, ValueError) as err:
         fail(err)
