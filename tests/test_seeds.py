@@ -1,11 +1,8 @@
 """tools.seeds: the threshold comes from val, the figures from test, the spread over seeds as sample sd."""
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-SAMPLE = Path(__file__).resolve().parents[2] / "shared" / "kitti_sample"
 
 
 def test_the_summary_is_the_mean_and_sample_sd_of_the_seeds():
@@ -19,7 +16,7 @@ def test_the_summary_is_the_mean_and_sample_sd_of_the_seeds():
     assert "auroc" not in stats                      # a column some seed could not compute is left out
 
 
-def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it():
+def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it(sample_root):
     """Every labelled object of the five classes detected exactly, scored 0.8-0.9, and one box 40 m
     away at 0.2 in each frame: the threshold that keeps val's AP (bisected; here checked against
     every grid step) keeps the moderate objects and drops the strays, so test's moderate AP is 100
@@ -27,10 +24,10 @@ def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it():
     from kitti.eval import PAPER
     from kitti.io import KITTI_TYPES, read_labels
     from tools.seeds import above, moderate_ap, seed_figures
-    ids = (SAMPLE / "ImageSets" / "sample.txt").read_text().split()
+    ids = (sample_root / "ImageSets" / "sample.txt").read_text().split()
     # 14 copies of the six frames (6 moderate objects each, 3 of them cars): 42 moderate cars, over the
     # devkit's 41 recall samples (fewer cap R11's AP)
-    gts = [read_labels(SAMPLE / "training" / "label_2" / f"{i}.txt", types=KITTI_TYPES) for i in ids] * 14
+    gts = [read_labels(sample_root / "training" / "label_2" / f"{i}.txt", types=KITTI_TYPES) for i in ids] * 14
     dets = [[dataclasses.replace(g, score=0.9 - 0.01 * k - 1e-4 * n) for k, g in enumerate(frame) if g.type in PAPER]
             + [dataclasses.replace(frame[0], x=frame[0].x + 40.0, score=0.2)] for n, frame in enumerate(gts)]
     figures = seed_figures((gts, dets), (gts, dets))
@@ -45,12 +42,12 @@ def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it():
     assert figures["per_class"]["Car"] == pytest.approx(100.0)
 
 
-def test_a_split_without_labels_is_refused_before_any_training(tmp_path, capsys):
+def test_a_split_without_labels_is_refused_before_any_training(sample_root, tmp_path, capsys):
     """The sample root's train split lists KITTI's 3,712 ids, of which six have files here: one line
     naming the split and the first frame without a label, exit status 2, nothing trained."""
     from tools.seeds import main
     with pytest.raises(SystemExit) as exit_:
-        main(["--data-root", str(SAMPLE), "--out", str(tmp_path / "runs")])
+        main(["--data-root", str(sample_root), "--out", str(tmp_path / "runs")])
     assert exit_.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: split 'train' of ") and "without a label file" in err and "\n" not in err
