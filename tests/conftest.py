@@ -20,14 +20,16 @@ def native_bf16():
         pytest.skip("this CPU emulates bf16 (no AMX or AVX-512 BF16): --precision auto uses fp32 here")
 
 
-# The longest files first, so that the two test workers (pytest.ini: a file to each) finish together
-# instead of one starting the 5-minute fitted fixture when the other is nearly done (docs/performance.md).
-LONGEST_FILES_FIRST = ("test_fused_system.py", "test_notebooks.py")
+# The longest files first (measured: docs/performance.md), so that the two test workers (pytest.ini: a
+# file to each, in this order) finish together instead of one starting a long fixture when the other
+# is nearly done.
+LONGEST_FILES_FIRST = ("test_fused_system.py", "test_notebooks.py", "test_fusion.py", "test_voxelnet_train.py",
+                       "test_classifier.py", "test_distribute.py")
 
 
 def pytest_collection_modifyitems(items):
     for item in items:
-        if TRAINING_FIXTURES & set(getattr(item, "fixturenames", ())):
+        if TRAINING_FIXTURES & set(getattr(item, "fixturenames", ())) or item.get_closest_marker("long"):
             item.add_marker(pytest.mark.slow)
     rank = {name: k for k, name in enumerate(LONGEST_FILES_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))       # stable: the rest keep their order

@@ -169,7 +169,7 @@ def test_resnet_fastai_never_imports_tensorflow():
     assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_kill_9_then_resume_continues_the_one_cycle(digits_folder, tmp_path):
     import signal
     import time

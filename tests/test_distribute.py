@@ -81,6 +81,7 @@ def free_ports(n):
     return ports
 
 
+@pytest.mark.long
 def test_multiworker_two_processes_agree_and_equal_one_device(sample_root, two_frames, one_device_run, tmp_path):
     cluster = {"worker": [f"localhost:{p}" for p in free_ports(2)]}
     procs = []

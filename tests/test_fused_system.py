@@ -34,6 +34,7 @@ def fitted(sample_root, tmp_path_factory):
     return root
 
 
+@pytest.mark.long
 def test_fused_output_names_the_moderate_objects(fitted, sample_root, tmp_path):
     # The fused system's target: the class of at least 80% of the moderate ground truth. Five of the six
     # moderate objects lie inside the small grid's 51.2 m (the truck of 000001 is 69 m away),

@@ -26,7 +26,7 @@ def test_notebooks_are_built_from_their_source():
         assert f"{module.REPO_URL.removeprefix('https://github.com/')}/blob/main/notebooks/{path.name})" in readme
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_every_notebook_runs_in_smoke_mode(tmp_path, monkeypatch):
     monkeypatch.setenv("SMOKE", "1")
     monkeypatch.setenv("NOTEBOOK_WORK", str(tmp_path))

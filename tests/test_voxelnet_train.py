@@ -328,7 +328,7 @@ def test_other_config_in_same_out_is_refused(sample_root, small_run):
     assert proc.returncode != 0 and "--overwrite" in proc.stderr
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights(sample_root, tmp_path):
     """Step checkpoints every 2 optimizer steps; killed inside epoch 2 of 2, after epoch 1's row was
     written, the rerun resumes at the last step checkpoint, holds each epoch's row once and ends
@@ -389,6 +389,7 @@ def test_predict_on_a_root_without_imagesets_takes_the_standard_test_split(small
     assert len(notes) == 1 and "split 'test' is the standard one" in notes[0]
 
 
+@pytest.mark.long
 def test_predict_shards_fill_one_folder_as_one_process_does(small_run, sample_root, tmp_path):
     """--shard I/N over 2 processes writes the same result files as a single process."""
     common = ["voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--data-root",
