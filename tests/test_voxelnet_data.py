@@ -15,7 +15,7 @@ from kitti.io import finite_points
 from voxelnet_keras.data import FrameSource, ground_truth
 from voxelnet_keras.postprocess import merge_clusters, rotated_nms
 from voxelnet_keras.box_coder import decode, encode, yaw_residual
-from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, assign_targets
+from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, anchor_box_pairs, assign_targets
 from voxelnet_keras.voxelize import voxelize
 
 PAPER = load_config("paper")
@@ -95,6 +95,62 @@ def test_anchor_count_and_placement():
     np.testing.assert_allclose(anchors[0, 0, 0], [0.2, -39.8, -0.8, 3.5, 1.5, 1.7, 0], atol=1e-5)
     np.testing.assert_allclose(anchors[-1, -1, 1], [70.2, 39.8, -0.8, 3.5, 1.5, 1.7, np.pi / 2], atol=1e-5)
     np.testing.assert_allclose(np.diff(anchors[0, :, 0, 0]), 0.4, atol=1e-5)
+
+
+def with_extra_sizes(config, *sizes):
+    """`config` with anchor.extra_sizes (l, w, h, z) added."""
+    config = json.loads(json.dumps(config))
+    config["anchor"]["extra_sizes"] = [dict(zip("lwhz", s)) for s in sizes]
+    return config
+
+
+VAN_TRUCK = with_extra_sizes(PAPER, (5.1, 1.9, 2.2, -0.65), (10.1, 2.6, 3.3, -0.1))
+
+
+def test_extra_anchor_sizes_follow_the_papers_at_both_yaws():
+    anchors = make_anchors(VAN_TRUCK)
+    assert anchors.shape == (200, 176, 6, 7)
+    np.testing.assert_array_equal(anchors[..., :2], np.repeat(make_anchors(PAPER)[..., :1, :2], 6, 2))
+    np.testing.assert_array_equal(anchors[..., :2, :], make_anchors(PAPER))      # the paper's size first
+    np.testing.assert_allclose(anchors[7, 9, :, 2:], [[-0.8, 3.5, 1.5, 1.7, 0], [-0.8, 3.5, 1.5, 1.7, np.pi / 2],
+                                                      [-0.65, 5.1, 1.9, 2.2, 0], [-0.65, 5.1, 1.9, 2.2, np.pi / 2],
+                                                      [-0.1, 10.1, 2.6, 3.3, 0], [-0.1, 10.1, 2.6, 3.3, np.pi / 2]],
+                               atol=1e-6)
+
+
+def test_a_truck_sized_anchor_makes_a_truck_positive_by_iou_near_its_centre():
+    """A 10.1 x 2.6 m truck reaches BEV IoU 5.25 / 26.3 = 0.20 with the 3.5 x 1.5 m anchor: positive
+    only as a best anchor, with a length residual log(10.1 / 3.5) = 1.06. With a truck-sized anchor
+    the anchors at its centre cell are positive by IoU and ask for residuals near zero."""
+    truck = np.array([[20.2, 0.2, -0.1, 10.1, 2.6, 3.3, 0.0]], np.float32)   # on an anchor cell centre
+    for config, best_iou, length_residual in ((PAPER, 0.20, np.log(10.1 / 3.5)), (VAN_TRUCK, 1.0, 0.0)):
+        labels, residuals = assign_targets(make_anchors(config), truck, np.array([False]), config)
+        iou = kitti.bev_iou(make_anchors(config).reshape(-1, 7)[:, [0, 1, 3, 4, 6]], truck[:, [0, 1, 3, 4, 6]])[:, 0]
+        assert iou.max() == pytest.approx(best_iou, abs=0.01)
+        at_best = np.argmax(iou)
+        assert labels[at_best] == POSITIVE
+        assert residuals[at_best, 3] == pytest.approx(length_residual, abs=1e-5)
+    assert ((labels == POSITIVE) == (iou > 0.5)).all()          # with the truck's size: positives by IoU alone
+
+
+def test_every_overlapping_pair_is_found_with_the_largest_anchor_size():
+    """anchor_box_pairs looks only at cells within reach: the reach of the largest anchor, or a
+    truck-sized anchor 7.5 m along a truck (2.6 m of overlap) is missed."""
+    grid = make_anchors(VAN_TRUCK)
+    truck = np.array([[20.2, 0.2, -0.1, 10.1, 2.6, 3.3, 0.3]], np.float32)
+    a, _, iou = anchor_box_pairs(grid, truck)
+    brute = kitti.bev_iou(grid.reshape(-1, 7)[:, [0, 1, 3, 4, 6]], truck[:, [0, 1, 3, 4, 6]])[:, 0]
+    assert set(a[iou > 0]) == set(np.nonzero(brute > 0)[0])
+    np.testing.assert_allclose(np.sort(iou[iou > 0]), np.sort(brute[brute > 0]), atol=1e-9)
+
+
+def test_a_malformed_extra_anchor_size_is_named(tmp_path):
+    for size, shown in (({"l": 10.1, "w": 2.6, "h": 3.3}, "'h': 3.3}"), ({"l": 0, "w": 2.6, "h": 3.3, "z": 0}, "'l': 0")):
+        path = tmp_path / "c.json"
+        path.write_text(json.dumps({"name": "c", "base": "paper", "anchor": {"extra_sizes": [size]}}))
+        with pytest.raises(ValueError, match=re.escape("c.json: config key 'anchor.extra_sizes' item 0 is ") + ".*"
+                           + re.escape(shown) + ".*l, w, h above 0"):
+            load_config(str(path))
 
 
 def test_residuals_round_trip_and_equations():
@@ -247,13 +303,14 @@ def test_empty_cloud_gives_no_voxels():
     assert len(v["coords"]) == 0
 
 
-def test_grid_local_targets_equal_the_all_pairs_reference(sample):
-    """Looking only at anchors within reach gives the same labels as the IoU of all pairs."""
-    grid = make_anchors(PAPER)
+@pytest.mark.parametrize("config", [PAPER, VAN_TRUCK], ids=["paper", "van and truck sizes"])
+def test_grid_local_targets_equal_the_all_pairs_reference(sample, config):
+    """Looking only at anchors within reach (of the largest anchor) gives the same labels as the IoU of all pairs."""
+    grid = make_anchors(config)
     flat = grid.reshape(-1, 7)
     for frame in sample.ids("sample"):
-        boxes, ignored = ground_truth(sample.labels(frame), sample.calib(frame), PAPER)
-        labels, residuals = assign_targets(grid, boxes, ignored, PAPER)
+        boxes, ignored = ground_truth(sample.labels(frame), sample.calib(frame), config)
+        labels, residuals = assign_targets(grid, boxes, ignored, config)
         iou = kitti.bev_iou(flat[:, [0, 1, 3, 4, 6]], boxes[:, [0, 1, 3, 4, 6]])
         reference = np.full(len(flat), NEGATIVE)
         reference[iou.max(1) >= 0.35] = IGNORE

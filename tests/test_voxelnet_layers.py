@@ -302,3 +302,25 @@ def test_moving_averages_keep_a_box_independent_of_points_far_from_it(sample_roo
             maps.setdefault(statistics, []).append(np.concatenate([score, regression], -1)[0, :, near_columns])
     assert np.abs(maps["frame"][0] - maps["frame"][1]).max() > 1e-2
     np.testing.assert_allclose(maps["moving"][0], maps["moving"][1], atol=1e-6)
+
+
+def test_the_heads_give_every_anchor_size_its_score_and_residuals(sample_root):
+    """With anchor.extra_sizes the score map holds one channel per anchor (sizes x yaws) and the
+    regression seven, in make_anchors' order: zero residuals decode to the anchors themselves."""
+    import keras
+    from voxelnet_keras.anchors import make_anchors
+    from voxelnet_keras.data import FrameSource
+    from voxelnet_keras.model import build_model
+    from voxelnet_keras.postprocess import detect
+    from voxelnet_keras.voxelize import voxelize
+    config = load_config("small")
+    config["anchor"]["extra_sizes"] = [{"l": 10.1, "w": 2.6, "h": 3.3, "z": -0.1}]
+    voxels = voxelize(FrameSource(sample_root, config).cloud("000001")[0], config)
+    keras.utils.set_random_seed(0)
+    score, regression = build_model(config)({k: tf.constant(x[None]) for k, x in voxels.items()}, training=False)
+    anchors = make_anchors(config)
+    assert score.shape == (1, 64, 64, 4) and regression.shape == (1, 64, 64, 28) and anchors.shape == (64, 64, 4, 7)
+    logits = np.full((64, 64, 4), -9.0)
+    logits[10, 20, 3] = 9.0                                           # only the truck-sized anchor at 90 degrees
+    boxes, _ = detect(logits, np.zeros((64, 64, 28)), anchors, config, score_threshold=0.5)
+    np.testing.assert_allclose(boxes, anchors[10, 20, 3][None], atol=1e-6)

@@ -1,18 +1,34 @@
-"""One class-agnostic anchor size at two yaws on every cell of the RPN's output map."""
+"""Anchors at two yaws on every cell of the RPN's output map: the paper's one class-agnostic size,
+and any `anchor.extra_sizes` a config adds (the paper has none)."""
 import numpy as np
 
 from .config import feature_shape
 
 
+def anchor_sizes(config):
+    """[(l, w, h, z)] of every anchor size: the paper's first, then the config's extra sizes."""
+    a = config["anchor"]
+    return [(a["size"]["l"], a["size"]["w"], a["size"]["h"], a["z"])] + \
+           [(s["l"], s["w"], s["h"], s["z"]) for s in a["extra_sizes"]]
+
+
+def anchors_per_cell(config):
+    """A: every size at every yaw."""
+    return len(anchor_sizes(config)) * len(config["anchor"]["yaws_deg"])
+
+
 def make_anchors(config):
-    """(H, W, A, 7) LiDAR anchors [x, y, z, l, w, h, yaw] at the feature cell centres."""
+    """(H, W, A, 7) LiDAR anchors [x, y, z, l, w, h, yaw] at the feature cell centres; along A each
+    size at each of its yaws, the paper's size first."""
     H, W = feature_shape(config)
     r = config["point_range"]
-    a = config["anchor"]
     x = r["x"][0] + (np.arange(W) + 0.5) * (r["x"][1] - r["x"][0]) / W
     y = r["y"][0] + (np.arange(H) + 0.5) * (r["y"][1] - r["y"][0]) / H
-    yaws = np.radians(a["yaws_deg"])
-    yy, xx, aa = np.meshgrid(y, x, yaws, indexing="ij")
-    size = a["size"]
-    return np.stack([xx, yy, np.full_like(xx, a["z"]), np.full_like(xx, size["l"]),
-                     np.full_like(xx, size["w"]), np.full_like(xx, size["h"]), aa], -1).astype(np.float32)
+    yaws = np.radians(config["anchor"]["yaws_deg"])
+    sizes = np.repeat(np.array(anchor_sizes(config), np.float64), len(yaws), 0)     # (A, [l, w, h, z])
+    yy, xx = np.meshgrid(y, x, indexing="ij")
+    shape = (H, W, len(sizes))
+    return np.stack([np.broadcast_to(xx[..., None], shape), np.broadcast_to(yy[..., None], shape),
+                     np.broadcast_to(sizes[:, 3], shape), np.broadcast_to(sizes[:, 0], shape),
+                     np.broadcast_to(sizes[:, 1], shape), np.broadcast_to(sizes[:, 2], shape),
+                     np.broadcast_to(np.tile(yaws, len(sizes) // len(yaws)), shape)], -1).astype(np.float32)

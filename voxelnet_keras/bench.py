@@ -16,6 +16,8 @@ import numpy as np
 import kitti
 from kitti.io import write_text_atomic
 
+from .anchors import anchors_per_cell
+
 # total: load + fov + voxelize + network + postprocess, the network as predict runs it (one
 # function); vfe, middle and rpn split the network, each timed on its own (so they sum to more)
 STAGES = ("load", "fov", "voxelize", "vfe", "middle", "rpn", "network", "postprocess", "total")
@@ -60,7 +62,7 @@ def gflop_per_stage(config, n_points, n_voxels, n_columns, middle="sparse"):
     H2, W2 = H // 2, W // 2
     g_rpn += conv_gflop(rpn_columns[-1] if sparse else H2 * W2, 9, ups[0][2], up)
     g_rpn += sum(2 * hh * ww * c * up * (H2 // hh) ** 2 / 1e9 for hh, ww, c in ups[1:])
-    anchors = len(config["anchor"]["yaws_deg"])
+    anchors = anchors_per_cell(config)
     g_rpn += 2 * H2 * W2 * 3 * up * 8 * anchors / 1e9
     dense_middle = conv_gflop(d1 * H * W, 27, vfe[-1], m[0]) + dense_rest
     return {"vfe": g_vfe, "middle": g_middle, "rpn": g_rpn, "network": g_vfe + g_middle + g_rpn,

@@ -7,7 +7,7 @@ import numpy as np
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 ROOT_CONFIG = CONFIG_DIR / "paper.json"      # every config is paper.json with some values changed
-VERSION = 3                                  # paper.json's "version": raise it when a key is added or changes meaning
+VERSION = 4                                  # paper.json's "version": raise it when a key is added or changes meaning
 # The keys a run config of each older version lacks, with the value the code of that version used
 # without them, so an old run infers as it trained. Version 1: no "version" key (before 2026-12-18).
 ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "sparse",
@@ -17,7 +17,8 @@ ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "spar
                    "train": {"optimizer": "sgd", "weight_decay": 0.0, "batchnorm_frozen_after_epoch": None,
                              "precision": "fp32"},
                    "inference": {"merge_iou": None, "batchnorm": "frame"}},
-               2: {"train": {"ema_decay": None}}}
+               2: {"train": {"ema_decay": None}},
+               3: {"anchor": {"extra_sizes": []}}}
 
 
 def _kind(value):
@@ -68,6 +69,7 @@ def load_config(name_or_path):
     elif path != ROOT_CONFIG:
         config = upgrade(config, path)          # a whole config (a run's): upgraded, its keys and kinds checked
     check_ranges(config, path)
+    check_extra_anchor_sizes(config, path)
     return config
 
 
@@ -130,6 +132,16 @@ def check_ranges(config, where):
         v = value(keys)
         if v is not None and v not in options:
             raise ValueError(f"{where}: config key '{'.'.join(keys)}' is {v!r}; one of {', '.join(options)}")
+
+
+def check_extra_anchor_sizes(config, where):
+    """anchor.extra_sizes: a list of sections {"l", "w", "h", "z"} in metres, the first three above 0."""
+    for i, size in enumerate(config["anchor"]["extra_sizes"]):
+        numbers = isinstance(size, dict) and set(size) == {"l", "w", "h", "z"} and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in size.values())
+        if not numbers or min(size["l"], size["w"], size["h"]) <= 0:
+            raise ValueError(f"{where}: config key 'anchor.extra_sizes' item {i} is {size!r}; expected "
+                             '{"l": length, "w": width, "h": height, "z": centre height}, metres, l, w, h above 0')
 
 
 def weights_config(weights):

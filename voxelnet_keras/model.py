@@ -5,6 +5,7 @@ from .backend import tf
 import keras
 from keras import layers
 
+from .anchors import anchors_per_cell
 from .columns import layer_columns, next_columns, to_dense
 from .config import grid_shape
 from .layers import VFE, BatchNorm, ConvBNReLU, PatchDeconvBNReLU, SparseConv3DBNReLU
@@ -152,12 +153,11 @@ class VoxelNet(keras.Model):
     def __init__(self, config, **kwargs):
         super().__init__(**kwargs)
         self.config = config
-        anchors_per_cell = len(config["anchor"]["yaws_deg"])
         # BatchNorm statistics at inference and validation: each frame's own or the moving averages
         bn = config["inference"]["batchnorm"]
         self.feature_net = FeatureNet(config["vfe_channels"], bn)
         self.middle = MiddleLayers(config["middle_channels"], grid_shape(config), bn, config["middle"])
-        self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell, bn)
+        self.rpn = RPN(config["rpn"]["blocks"], config["rpn"]["up_channels"], anchors_per_cell(config), bn)
 
     def call(self, inputs, training=False):
         features, coords, num_points = inputs["features"], inputs["coords"], inputs["num_points"]

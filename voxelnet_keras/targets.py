@@ -17,7 +17,7 @@ def anchor_box_pairs(anchors, boxes):
     x0, y0 = anchors[0, 0, 0, 0], anchors[0, 0, 0, 1]
     dx = anchors[0, 1, 0, 0] - x0 if W > 1 else 1.0
     dy = anchors[1, 0, 0, 1] - y0 if H > 1 else 1.0
-    anchor_reach = np.hypot(flat[0, 3], flat[0, 4]) / 2
+    anchor_reach = np.hypot(flat[:A, 3], flat[:A, 4]).max() / 2          # the largest size's
     pairs_a, pairs_b = [], []
     for b, box in enumerate(boxes):
         reach = anchor_reach + np.hypot(box[3], box[4]) / 2
