@@ -25,10 +25,7 @@ def make_anchors(config):
     x = r["x"][0] + (np.arange(W) + 0.5) * (r["x"][1] - r["x"][0]) / W
     y = r["y"][0] + (np.arange(H) + 0.5) * (r["y"][1] - r["y"][0]) / H
     yaws = np.radians(config["anchor"]["yaws_deg"])
-    sizes = np.repeat(np.array(anchor_sizes(config), np.float64), len(yaws), 0)     # (A, [l, w, h, z])
+    per_anchor = np.array([(z, l, w, h, yaw) for l, w, h, z in anchor_sizes(config) for yaw in yaws])   # (A, 5)
     yy, xx = np.meshgrid(y, x, indexing="ij")
-    shape = (H, W, len(sizes))
-    return np.stack([np.broadcast_to(xx[..., None], shape), np.broadcast_to(yy[..., None], shape),
-                     np.broadcast_to(sizes[:, 3], shape), np.broadcast_to(sizes[:, 0], shape),
-                     np.broadcast_to(sizes[:, 1], shape), np.broadcast_to(sizes[:, 2], shape),
-                     np.broadcast_to(np.tile(yaws, len(sizes) // len(yaws)), shape)], -1).astype(np.float32)
+    centres = np.broadcast_to(np.stack([xx, yy], -1)[:, :, None], (H, W, len(per_anchor), 2))
+    return np.concatenate([centres, np.broadcast_to(per_anchor, (H, W, *per_anchor.shape))], -1).astype(np.float32)
