@@ -144,36 +144,6 @@ def test_every_overlapping_pair_is_found_with_the_largest_anchor_size():
     np.testing.assert_allclose(np.sort(iou[iou > 0]), np.sort(brute[brute > 0]), atol=1e-9)
 
 
-@pytest.mark.parametrize("name, size, yaw, fits", [("truck", (10.1, 2.6, 3.3), 0.0, 2), ("van", (5.0, 1.9, 2.1), 0.2, 1),
-                                                   ("car", (3.9, 1.6, 1.5), 0.0, 0),
-                                                   ("pedestrian", (0.8, 0.6, 1.7), 0.3, 0)])
-def test_with_fitting_size_only_a_box_is_background_to_the_other_sizes(name, size, yaw, fits):
-    """targets.fitting_size_only: the anchors of the size that fits the box (largest IoU centred and
-    aligned: a car 3.9 x 1.6 m has 5.25 / 6.24 = 0.84 with the paper's size, 6.24 / 9.69 = 0.64 with
-    the van's) label it as without the rule; every anchor of another size is negative, even a
-    van-sized one centred on a truck (IoU 9.69 / 26.26 = 0.37, ignored without the rule) or on a car
-    (0.64, positive without it)."""
-    box = np.array([[20.2, 0.2, -0.8, *size, yaw]], np.float32)
-    grid = make_anchors(VAN_TRUCK)
-    on, off = (dict(VAN_TRUCK, targets=dict(VAN_TRUCK["targets"], fitting_size_only=rule)) for rule in (True, False))
-    with_rule, without = (assign_targets(grid, box, np.zeros(1, bool), cfg)[0] for cfg in (on, off))
-    size_of = np.broadcast_to(np.arange(6) // 2, grid.shape[:3]).ravel()
-    assert np.array_equal(with_rule[size_of == fits], without[size_of == fits])
-    assert np.all(with_rule[size_of != fits] == NEGATIVE)
-    assert np.any(with_rule[size_of == fits] == POSITIVE)
-    centre = np.flatnonzero((np.abs(grid[..., 0] - 20.2) < 0.05) & (np.abs(grid[..., 1] - 0.2) < 0.05)
-                            & (np.arange(6) == 2)).item()                       # the van-sized anchor at yaw 0
-    if name in ("truck", "car"):
-        assert without[centre] == {"truck": IGNORE, "car": POSITIVE}[name] and with_rule[centre] == NEGATIVE
-    # A box of an ignored class (Misc) is ignored by every size alike: the rule changes nothing.
-    ignored = [assign_targets(grid, box, np.ones(1, bool), cfg)[0] for cfg in (on, off)]
-    assert np.array_equal(*ignored) and np.any(ignored[0] == IGNORE)
-    # With the paper's one size every box fits it: the rule changes nothing either.
-    paper_on = dict(PAPER, targets=dict(PAPER["targets"], fitting_size_only=True))
-    assert np.array_equal(assign_targets(make_anchors(paper_on), box, np.zeros(1, bool), paper_on)[0],
-                          assign_targets(make_anchors(PAPER), box, np.zeros(1, bool), PAPER)[0])
-
-
 def test_a_malformed_extra_anchor_size_is_named(tmp_path):
     for size, shown in (({"l": 10.1, "w": 2.6, "h": 3.3}, "'h': 3.3}"), ({"l": 0, "w": 2.6, "h": 3.3, "z": 0}, "'l': 0")):
         path = tmp_path / "c.json"

@@ -68,21 +68,6 @@ def centres_inside(anchors, boxes):
     return (np.abs(along) <= boxes[:, 3] / 2) & (np.abs(across) <= boxes[:, 4] / 2)
 
 
-def centred_iou(l1, w1, l2, w2):
-    """BEV IoU of two footprints that share a centre and a yaw."""
-    overlap = np.minimum(l1, l2) * np.minimum(w1, w2)
-    return overlap / (l1 * w1 + l2 * w2 - overlap)
-
-
-def fitting_size_pairs(a, b, anchors, boxes, cell):
-    """bool per (anchor, box) pair: the anchor is of the size that fits the box best, the one of
-    largest centred_iou among the `cell`'s anchors (A, 7); OpenPCDet's per-class anchors, matched
-    by size instead of by class. A 5.1 x 1.9 m anchor wholly inside a 10.1 x 2.6 m truck has IoU
-    0.37 with it, between the negative and the positive IoU: ignored, never asked to score low."""
-    fit = np.argmax(centred_iou(boxes[:, None, 3], boxes[:, None, 4], cell[None, :, 3], cell[None, :, 4]), 1)
-    return np.all(anchors[a, 3:5] == cell[fit[b], 3:5], 1)
-
-
 def assign_targets(anchors, boxes, ignored, config):
     """labels (N,) in {1, 0, -1} and residual targets (N, 7) for anchors (H, W, A, 7).
 
@@ -92,9 +77,7 @@ def assign_targets(anchors, boxes, ignored, config):
     (every anchor tied at its best IoU) of the yaw nearest the box's; negative when below
     `negative_iou` with every box and not a best anchor of any box; otherwise ignored. With
     `inside_box_never_negative`, an anchor whose centre lies in a box's bird's-eye footprint is
-    not negative either (one 3.5 x 1.5 m anchor inside a truck reaches IoU 0.35 at few places).
-    With `fitting_size_only`, a positive box is matched only by the anchors of the size that fits
-    it (fitting_size_pairs): to the other sizes it is background. Ignored boxes are ignored by all."""
+    not negative either (one 3.5 x 1.5 m anchor inside a truck reaches IoU 0.35 at few places)."""
     t = config["targets"]
     flat = anchors.reshape(-1, 7)
     n = len(flat)
@@ -103,9 +86,6 @@ def assign_targets(anchors, boxes, ignored, config):
     if len(boxes) == 0:
         return labels, residuals
     a, b, iou = anchor_box_pairs(anchors, boxes)
-    if t["fitting_size_only"]:
-        keep = ignored[b] | fitting_size_pairs(a, b, flat, boxes, anchors[0, 0])
-        a, b, iou = a[keep], b[keep], iou[keep]
     best_any = np.zeros(n)
     np.maximum.at(best_any, a, iou)
     labels[best_any >= t["negative_iou"]] = IGNORE
