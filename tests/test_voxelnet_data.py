@@ -144,6 +144,36 @@ def test_every_overlapping_pair_is_found_with_the_largest_anchor_size():
     np.testing.assert_allclose(np.sort(iou[iou > 0]), np.sort(brute[brute > 0]), atol=1e-9)
 
 
+@pytest.mark.parametrize("axis", [0.0, np.pi / 2, -np.pi])
+def test_nearest_axis_iou_matches_a_turned_truck_like_an_aligned_one(axis):
+    """targets.iou "nearest_axis": a truck 25 degrees off an anchor axis, centred on an anchor cell,
+    has rotated BEV IoU 0.43 at best (no positive by IoU, only its best anchors); matched on the
+    nearest axis it gets the positives of the same truck lying on that axis, each asked for the
+    truck's own yaw (residual 25 degrees, eq. 1.7)."""
+    nearest = dict(VAN_TRUCK, targets=dict(VAN_TRUCK["targets"], iou="nearest_axis"))
+    grid = make_anchors(VAN_TRUCK)
+    aligned = np.array([[20.2, 0.2, -0.1, 10.1, 2.6, 3.3, axis]], np.float32)
+    turned = aligned.copy()
+    turned[0, 6] += np.radians(25)
+    no = np.zeros(1, bool)
+    on_axis, _ = assign_targets(grid, aligned, no, VAN_TRUCK)
+    rotated, _ = assign_targets(grid, turned, no, VAN_TRUCK)
+    matched, residuals = assign_targets(grid, turned, no, nearest)
+    iou = kitti.bev_iou(grid.reshape(-1, 7)[:, [0, 1, 3, 4, 6]], turned[:, [0, 1, 3, 4, 6]])[:, 0]
+    assert iou.max() == pytest.approx(0.43, abs=0.01)
+    assert (rotated == POSITIVE).sum() <= 2 < 10 <= (on_axis == POSITIVE).sum()
+    np.testing.assert_array_equal(matched, on_axis)
+    np.testing.assert_allclose(residuals[matched == POSITIVE, 6], np.radians(25), atol=1e-5)
+    np.testing.assert_array_equal(assign_targets(grid, aligned, no, nearest)[0], on_axis)   # aligned: no change
+
+
+def test_an_unknown_target_iou_is_named(tmp_path):
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"name": "c", "base": "paper", "targets": {"iou": "axis"}}))
+    with pytest.raises(ValueError, match="config key 'targets.iou' is 'axis'; one of rotated, nearest_axis"):
+        load_config(str(path))
+
+
 def test_a_malformed_extra_anchor_size_is_named(tmp_path):
     for size, shown in (({"l": 10.1, "w": 2.6, "h": 3.3}, "'h': 3.3}"), ({"l": 0, "w": 2.6, "h": 3.3, "z": 0}, "'l': 0")):
         path = tmp_path / "c.json"

@@ -7,7 +7,7 @@ import numpy as np
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 ROOT_CONFIG = CONFIG_DIR / "paper.json"      # every config is paper.json with some values changed
-VERSION = 4                                  # paper.json's "version": raise it when a key is added or changes meaning
+VERSION = 5                                  # paper.json's "version": raise it when a key is added or changes meaning
 # The keys a run config of each older version lacks, with the value the code of that version used
 # without them, so an old run infers as it trained. Version 1: no "version" key (before 2026-12-18).
 ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "sparse",
@@ -18,7 +18,8 @@ ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "spar
                              "precision": "fp32"},
                    "inference": {"merge_iou": None, "batchnorm": "frame"}},
                2: {"train": {"ema_decay": None}},
-               3: {"anchor": {"extra_sizes": []}}}
+               3: {"anchor": {"extra_sizes": []}},
+               4: {"targets": {"iou": "rotated"}}}
 
 
 def _kind(value):
@@ -111,7 +112,8 @@ RANGES = {("train", "epochs"): (1, None), ("train", "batch_size"): (1, None), ("
           ("loss", "focal_alpha"): (0, 1), ("loss", "focal_gamma"): (0, None), ("augment", "flip_probability"): (0, 1),
           ("train", "ema_decay"): (0, 1)}
 CHOICES = {("loss", "classification"): ("eq_1_8", "focal"), ("train", "optimizer"): ("sgd", "adam", "adamw"),
-           ("inference", "batchnorm"): ("frame", "moving"), ("middle",): ("dense", "sparse")}
+           ("inference", "batchnorm"): ("frame", "moving"), ("middle",): ("dense", "sparse"),
+           ("targets", "iou"): ("rotated", "nearest_axis")}
 
 
 def check_ranges(config, where):

@@ -32,6 +32,16 @@ def anchor_box_pairs(anchors, boxes):
     return a, b, iou
 
 
+def nearest_axis(boxes):
+    """The boxes turned to the nearest multiple of 90 degrees, the anchors' axes (OpenPCDet's
+    nearest BEV IoU). A 10.1 x 2.6 m truck 25 degrees off its anchor's axis reaches BEV IoU 0.43
+    with it though centred on it (a car 0.61): never positive by IoU, while the same truck at
+    5 degrees has ten positives. Matched on the nearest axis, its IoU is that of an aligned truck."""
+    turned = boxes.copy()
+    turned[:, 6] = np.round(boxes[:, 6] / (np.pi / 2)) * (np.pi / 2)
+    return turned
+
+
 def _first_per_anchor(a, score):
     """Indices into the pairs: for each anchor that appears in `a`, its pair of highest `score`."""
     order = np.lexsort((-score, a))
@@ -77,7 +87,9 @@ def assign_targets(anchors, boxes, ignored, config):
     (every anchor tied at its best IoU) of the yaw nearest the box's; negative when below
     `negative_iou` with every box and not a best anchor of any box; otherwise ignored. With
     `inside_box_never_negative`, an anchor whose centre lies in a box's bird's-eye footprint is
-    not negative either (one 3.5 x 1.5 m anchor inside a truck reaches IoU 0.35 at few places)."""
+    not negative either (one 3.5 x 1.5 m anchor inside a truck reaches IoU 0.35 at few places).
+    `iou`: "rotated" (the boxes as they lie) or "nearest_axis" (each box turned to the anchors'
+    nearest axis for matching; its residuals still ask for its own yaw)."""
     t = config["targets"]
     flat = anchors.reshape(-1, 7)
     n = len(flat)
@@ -85,7 +97,7 @@ def assign_targets(anchors, boxes, ignored, config):
     residuals = np.zeros((n, 7), np.float32)
     if len(boxes) == 0:
         return labels, residuals
-    a, b, iou = anchor_box_pairs(anchors, boxes)
+    a, b, iou = anchor_box_pairs(anchors, nearest_axis(boxes) if t["iou"] == "nearest_axis" else boxes)
     best_any = np.zeros(n)
     np.maximum.at(best_any, a, iou)
     labels[best_any >= t["negative_iou"]] = IGNORE
