@@ -172,6 +172,10 @@ def test_an_unknown_target_iou_is_named(tmp_path):
     path.write_text(json.dumps({"name": "c", "base": "paper", "targets": {"iou": "axis"}}))
     with pytest.raises(ValueError, match="config key 'targets.iou' is 'axis'; one of rotated, nearest_axis"):
         load_config(str(path))
+    path.write_text(json.dumps({"name": "c", "base": "paper", "targets": {"iou": "nearest_axis"},
+                                "anchor": {"yaws_deg": [0, 45, 90, 135]}}))
+    with pytest.raises(ValueError, match=re.escape("'anchor.yaws_deg' has [45, 135]; use anchors at multiples of 90")):
+        load_config(str(path))
 
 
 def test_a_malformed_extra_anchor_size_is_named(tmp_path):

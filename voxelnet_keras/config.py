@@ -71,6 +71,7 @@ def load_config(name_or_path):
         config = upgrade(config, path)          # a whole config (a run's): upgraded, its keys and kinds checked
     check_ranges(config, path)
     check_extra_anchor_sizes(config, path)
+    check_nearest_axis(config, path)
     return config
 
 
@@ -144,6 +145,15 @@ def check_extra_anchor_sizes(config, where):
         if not numbers or min(size["l"], size["w"], size["h"]) <= 0:
             raise ValueError(f"{where}: config key 'anchor.extra_sizes' item {i} is {size!r}; expected "
                              '{"l": length, "w": width, "h": height, "z": centre height}, metres, l, w, h above 0')
+
+
+def check_nearest_axis(config, where):
+    """targets.iou "nearest_axis" turns boxes to multiples of 90 degrees: the anchors must lie on them."""
+    off_axis = [y for y in config["anchor"]["yaws_deg"] if y % 90]
+    if config["targets"]["iou"] == "nearest_axis" and off_axis:
+        raise ValueError(f"{where}: config key 'targets.iou' is 'nearest_axis', which matches boxes turned to the "
+                         f"nearest multiple of 90 degrees, but 'anchor.yaws_deg' has {off_axis}; use anchors at "
+                         "multiples of 90 degrees or 'rotated'")
 
 
 def weights_config(weights):
