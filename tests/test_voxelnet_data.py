@@ -167,37 +167,6 @@ def test_nearest_axis_iou_matches_a_turned_truck_like_an_aligned_one(axis):
     np.testing.assert_array_equal(assign_targets(grid, aligned, no, nearest)[0], on_axis)   # aligned: no change
 
 
-def test_misfit_sizes_negative_teaches_a_van_sized_anchor_inside_a_truck_to_score_low():
-    """targets.misfit_sizes_negative: a 5.1 x 1.9 m anchor wholly inside a 10.1 x 2.6 m truck has
-    BEV IoU 9.69 / 26.26 = 0.369, between the negative 0.35 and the positive 0.5: ignored by the
-    paper's rule, negative with the option, since the truck's best-fitting size is the truck's.
-    Positives do not change; a van's own van-sized anchors in that band, and every anchor in the
-    band of an ignored class's box, stay ignored."""
-    misfit = dict(VAN_TRUCK, targets=dict(VAN_TRUCK["targets"], misfit_sizes_negative=True))
-    grid = make_anchors(VAN_TRUCK)
-    flat = grid.reshape(-1, 7)
-    truck = np.array([[20.2, 0.2, -0.1, 10.1, 2.6, 3.3, 0.0]], np.float32)
-    no = np.zeros(1, bool)
-    paper_rule, paper_res = assign_targets(grid, truck, no, VAN_TRUCK)
-    labels, residuals = assign_targets(grid, truck, no, misfit)
-    iou = kitti.bev_iou(flat[:, [0, 1, 3, 4, 6]], truck[:, [0, 1, 3, 4, 6]])[:, 0]
-    van_sized = np.isclose(flat[:, 3], 5.1)
-    inside = van_sized & np.isclose(iou, 9.69 / 26.26, atol=1e-3)
-    assert inside.sum() >= 4 and np.all(paper_rule[inside] == IGNORE) and np.all(labels[inside] == NEGATIVE)
-    np.testing.assert_array_equal(labels == POSITIVE, paper_rule == POSITIVE)
-    np.testing.assert_array_equal(residuals, paper_res)
-    band = (iou >= 0.35) & (paper_rule == IGNORE)
-    assert np.all(labels[band & np.isclose(flat[:, 3], 10.1)] == IGNORE)       # the truck's own size
-    van = np.array([[20.2, 0.2, -0.65, 5.1, 1.9, 2.2, 0.0]], np.float32)
-    van_iou = kitti.bev_iou(flat[:, [0, 1, 3, 4, 6]], van[:, [0, 1, 3, 4, 6]])[:, 0]
-    van_paper, _ = assign_targets(grid, van, no, VAN_TRUCK)
-    van_labels, _ = assign_targets(grid, van, no, misfit)
-    own_band = van_sized & (van_paper == IGNORE) & (van_iou >= 0.35)
-    assert own_band.any() and np.all(van_labels[own_band] == IGNORE)
-    misc, _ = assign_targets(grid, truck, np.ones(1, bool), misfit)
-    np.testing.assert_array_equal(misc, assign_targets(grid, truck, np.ones(1, bool), VAN_TRUCK)[0])
-
-
 def test_an_unknown_target_iou_is_named(tmp_path):
     path = tmp_path / "c.json"
     path.write_text(json.dumps({"name": "c", "base": "paper", "targets": {"iou": "axis"}}))

@@ -7,7 +7,7 @@ import numpy as np
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 ROOT_CONFIG = CONFIG_DIR / "paper.json"      # every config is paper.json with some values changed
-VERSION = 6                                  # paper.json's "version": raise it when a key is added or changes meaning
+VERSION = 5                                  # paper.json's "version": raise it when a key is added or changes meaning
 # The keys a run config of each older version lacks, with the value the code of that version used
 # without them, so an old run infers as it trained. Version 1: no "version" key (before 2026-12-18).
 ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "sparse",
@@ -19,8 +19,7 @@ ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "spar
                    "inference": {"merge_iou": None, "batchnorm": "frame"}},
                2: {"train": {"ema_decay": None}},
                3: {"anchor": {"extra_sizes": []}},
-               4: {"targets": {"iou": "rotated"}},
-               5: {"targets": {"misfit_sizes_negative": False}}}
+               4: {"targets": {"iou": "rotated"}}}
 
 
 def _kind(value):

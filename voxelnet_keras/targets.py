@@ -78,15 +78,6 @@ def centres_inside(anchors, boxes):
     return (np.abs(along) <= boxes[:, 3] / 2) & (np.abs(across) <= boxes[:, 4] / 2)
 
 
-def fits_best_size(anchors, boxes, sizes):
-    """bool per (anchor, box) pair: the anchor's size is the one of `sizes` (S, 2: length, width)
-    that fits the box best, by the BEV IoU of the two centred and aligned."""
-    inter = np.minimum(boxes[:, None, 3], sizes[None, :, 0]) * np.minimum(boxes[:, None, 4], sizes[None, :, 1])
-    fit = inter / (boxes[:, None, 3] * boxes[:, None, 4] + sizes[None, :, 0] * sizes[None, :, 1] - inter)
-    best = sizes[fit.argmax(1)]
-    return np.all(np.isclose(anchors[:, 3:5], best), axis=1)
-
-
 def assign_targets(anchors, boxes, ignored, config):
     """labels (N,) in {1, 0, -1} and residual targets (N, 7) for anchors (H, W, A, 7).
 
@@ -98,10 +89,7 @@ def assign_targets(anchors, boxes, ignored, config):
     `inside_box_never_negative`, an anchor whose centre lies in a box's bird's-eye footprint is
     not negative either (one 3.5 x 1.5 m anchor inside a truck reaches IoU 0.35 at few places).
     `iou`: "rotated" (the boxes as they lie) or "nearest_axis" (each box turned to the anchors'
-    nearest axis for matching; its residuals still ask for its own yaw). With
-    `misfit_sizes_negative`, an anchor between the two IoUs only with boxes its size does not fit
-    best is negative: a 5.1 x 1.9 m anchor wholly inside a 10.1 x 2.6 m truck (IoU 0.37) is taught
-    to score low instead of scoring as the van it looks like."""
+    nearest axis for matching; its residuals still ask for its own yaw)."""
     t = config["targets"]
     flat = anchors.reshape(-1, 7)
     n = len(flat)
@@ -113,12 +101,6 @@ def assign_targets(anchors, boxes, ignored, config):
     best_any = np.zeros(n)
     np.maximum.at(best_any, a, iou)
     labels[best_any >= t["negative_iou"]] = IGNORE
-    if t["misfit_sizes_negative"]:
-        sizes = np.unique(flat[:, 3:5], axis=0)
-        fitting = (iou >= t["negative_iou"]) & (ignored[b] | fits_best_size(flat[a], boxes[b], sizes))
-        stays_ignored = np.zeros(n, bool)
-        stays_ignored[a[fitting]] = True
-        labels[(labels == IGNORE) & ~stays_ignored] = NEGATIVE
     pos_iou = np.where(ignored[b], -1.0, iou)
     first = _first_per_anchor(a, pos_iou)              # per anchor, its best positive box
     best_box = np.full(n, -1)
