@@ -92,40 +92,6 @@ def test_focal_loss_against_hand_computation():
     assert neg[0] / (0.75 * -np.log(1 - p[1])) == pytest.approx(p[1] ** 2)
 
 
-def test_quality_focal_loss_against_hand_computation():
-    """Quality focal loss: a positive's target is its predicted box's BEV IoU with its object, by hand
-    here: a 4 x 2 m box predicted 1 m long of it (IoU 6 / 10), or half as wide (IoU 4 / 8); a negative's
-    is 0. A positive scored at its IoU feels no pull; the boxes themselves get no gradient from it."""
-    config = load_config("paper")
-    config["loss"].update(classification="quality_focal", focal_gamma=2.0)
-    anchors = np.tile(np.array([0.0, 0.0, -1.0, 4.0, 2.0, 1.5, 0.0], np.float32), (4, 1))
-    labels = np.array([[1, 1, 0, -1]], np.int8)
-    targets = np.zeros((1, 4, 7), np.float32)                           # every object is its anchor's box
-    reg = np.zeros((1, 4, 7), np.float32)
-    reg[0, 0, 0] = 1 / np.sqrt(20.0)                                    # eq. 1.1: 1 m along x, d = sqrt(4^2 + 2^2)
-    reg[0, 1, 4] = np.log(0.5)                                          # eq. 1.5: half the width
-    z = np.array([0.3, -0.2, -1.5, 2.0], np.float32)
-    logits, regression = tf.constant(z.reshape(1, 1, 4, 1)), tf.constant(reg.reshape(1, 1, 4, 7))
-    with tf.GradientTape(persistent=True) as tape:
-        tape.watch([logits, regression])
-        _, cls, _ = voxelnet_loss(logits, regression, labels, targets, config, anchors)
-    p = 1 / (1 + np.exp(-z))
-    bce = lambda y, q: -(y * np.log(q) + (1 - y) * np.log(1 - q))
-    expected = abs(0.6 - p[0]) ** 2 * bce(0.6, p[0]) + abs(0.5 - p[1]) ** 2 * bce(0.5, p[1]) + p[2] ** 2 * bce(0, p[2])
-    assert float(cls) == pytest.approx(expected / 2, rel=1e-5)
-    assert tape.gradient(cls, regression) is None or not tape.gradient(cls, regression).numpy().any()
-    q = np.array([0.6, 0.5, 0.1, 0.5])
-    at_iou = tf.constant(np.log(q / (1 - q)).astype(np.float32).reshape(1, 1, 4, 1))
-    with tf.GradientTape() as tape:
-        tape.watch(at_iou)
-        _, cls, _ = voxelnet_loss(at_iou, regression, labels, targets, config, anchors)
-    grad = tape.gradient(cls, at_iou).numpy().ravel()
-    np.testing.assert_allclose(grad[:2], 0, atol=1e-7)                 # scored at their IoU: no pull
-    assert grad[2] > 0 and grad[3] == 0                                 # the negative pushed down; the ignored left alone
-    with pytest.raises(ValueError, match="quality_focal needs the anchors"):
-        voxelnet_loss(logits, regression, labels, targets, config)
-
-
 def test_matmul_kernel_gradients_only_where_no_gpu():
     """The CPU workaround is chosen only without a GPU; asked for, either path is taken."""
     has_gpu = bool(tf.config.list_physical_devices("GPU"))

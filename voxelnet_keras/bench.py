@@ -176,8 +176,7 @@ def time_training_step(config, data, ids, precision, steps=3):
     def step(batch):
         with tf.GradientTape() as tape:
             score, regression = model(batch, training=True)
-            loss, _, _ = voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config,
-                                       source.anchors.reshape(-1, 7))
+            loss, _, _ = voxelnet_loss(score, regression, batch["labels"], batch["residuals"], config)
         grads = tape.gradient(loss, model.trainable_variables)
         optimizer.apply(grads, model.trainable_variables)
         return loss

@@ -112,7 +112,7 @@ RANGES = {("train", "epochs"): (1, None), ("train", "batch_size"): (1, None), ("
           ("targets", "positive_iou"): (0, 1), ("targets", "negative_iou"): (0, 1), ("max_points_per_voxel",): (1, None),
           ("loss", "focal_alpha"): (0, 1), ("loss", "focal_gamma"): (0, None), ("augment", "flip_probability"): (0, 1),
           ("train", "ema_decay"): (0, 1)}
-CHOICES = {("loss", "classification"): ("eq_1_8", "focal", "quality_focal"), ("train", "optimizer"): ("sgd", "adam", "adamw"),
+CHOICES = {("loss", "classification"): ("eq_1_8", "focal"), ("train", "optimizer"): ("sgd", "adam", "adamw"),
            ("inference", "batchnorm"): ("frame", "moving"), ("middle",): ("dense", "sparse"),
            ("targets", "iou"): ("rotated", "nearest_axis")}
 

@@ -1,7 +1,5 @@
-"""VoxelNet's loss, paper eq. 1.8-1.10, with the sigmoid focal loss and the quality focal loss as
-classification choices."""
+"""VoxelNet's loss, paper eq. 1.8-1.10, with the sigmoid focal loss as a classification choice."""
 from .backend import tf
-from .targets import predicted_box_iou
 
 
 def smooth_l1(x, threshold=1.0):
@@ -10,7 +8,7 @@ def smooth_l1(x, threshold=1.0):
     return tf.where(ax < threshold, 0.5 * tf.square(ax) / threshold, ax - 0.5 * threshold)
 
 
-def paper_classification(logits, pos, neg, c, quality):
+def paper_classification(logits, pos, neg, c):
     """eq. 1.8's first two terms: alpha/N_pos sum BCE(p_pos, 1) + beta/N_neg sum BCE(p_neg, 0)."""
     n_pos, n_neg = tf.maximum(tf.reduce_sum(pos), 1.0), tf.maximum(tf.reduce_sum(neg), 1.0)
     bce_pos = tf.nn.sigmoid_cross_entropy_with_logits(tf.ones_like(logits), logits)
@@ -18,7 +16,7 @@ def paper_classification(logits, pos, neg, c, quality):
     return c["alpha"] * tf.reduce_sum(bce_pos * pos) / n_pos + c["beta"] * tf.reduce_sum(bce_neg * neg) / n_neg
 
 
-def focal_classification(logits, pos, neg, c, quality):
+def focal_classification(logits, pos, neg, c):
     """Sigmoid focal loss (Lin et al. 2017, eq. 5), summed over positives and negatives and divided
     by N_pos: -alpha_t (1 - p_t)^gamma log p_t, with p_t = p and alpha_t = alpha on a positive,
     p_t = 1 - p and alpha_t = 1 - alpha on a negative."""
@@ -30,44 +28,18 @@ def focal_classification(logits, pos, neg, c, quality):
     return tf.reduce_sum(focal * (pos + neg)) / tf.maximum(tf.reduce_sum(pos), 1.0)
 
 
-def quality_focal_classification(logits, pos, neg, c, quality):
-    """Quality focal loss (Li et al. 2020, Generalized Focal Loss): a positive's target is y, the BEV
-    IoU of its predicted box with its object (a constant of the step), a negative's 0; summed over
-    both, -|y - p|^gamma (y log p + (1 - y) log(1 - p)), and divided by N_pos. A box's score is asked
-    to say how well it fits, so that of two boxes on one object the better one wins NMS."""
-    y = pos * quality()
-    p = tf.sigmoid(logits)
-    qfl = tf.pow(tf.abs(y - p), c["focal_gamma"]) * tf.nn.sigmoid_cross_entropy_with_logits(y, logits)
-    return tf.reduce_sum(qfl * (pos + neg)) / tf.maximum(tf.reduce_sum(pos), 1.0)
+CLASSIFICATION_LOSSES = {"eq_1_8": paper_classification, "focal": focal_classification}   # loss.classification
 
 
-CLASSIFICATION_LOSSES = {"eq_1_8": paper_classification, "focal": focal_classification,   # loss.classification
-                         "quality_focal": quality_focal_classification}
-
-
-def box_quality(regression, residual_targets, pos, anchors):
-    """(B, N): each positive anchor's predicted box's BEV IoU with its object (no gradient), 0 elsewhere."""
-    where = tf.where(pos > 0)
-    iou = tf.numpy_function(predicted_box_iou, [tf.gather_nd(tf.stop_gradient(regression), where),
-                                                tf.gather_nd(residual_targets, where),
-                                                tf.gather(anchors, where[:, 1])], tf.float32, stateful=False)
-    return tf.scatter_nd(where, tf.reshape(iou, [-1]), tf.shape(pos, out_type=tf.int64))
-
-
-def voxelnet_loss(score_logits, regression, labels, residual_targets, config, anchors=None):
+def voxelnet_loss(score_logits, regression, labels, residual_targets, config):
     """eq. 1.8: classification + 1/N_pos sum L_reg (eq. 1.9). Shapes: logits (B, H, W, A),
-    regression (B, H, W, 7A), labels (B, N) in {1, 0, -1}, targets (B, N, 7), anchors (N, 7) (the
-    quality focal loss decodes the boxes with them). Returns (total, cls, reg)."""
+    regression (B, H, W, 7A), labels (B, N) in {1, 0, -1}, targets (B, N, 7). Returns (total, cls, reg)."""
     c = config["loss"]
     logits = tf.reshape(tf.cast(score_logits, tf.float32), [tf.shape(labels)[0], -1])
     reg = tf.reshape(tf.cast(regression, tf.float32), tf.shape(residual_targets))
     pos = tf.cast(labels == 1, tf.float32)
     neg = tf.cast(labels == 0, tf.float32)
-    def quality():
-        if anchors is None:
-            raise ValueError("loss.classification quality_focal needs the anchors to decode the predicted boxes")
-        return box_quality(reg, residual_targets, pos, tf.constant(anchors, tf.float32))
-    cls = CLASSIFICATION_LOSSES[c["classification"]](logits, pos, neg, c, quality)
+    cls = CLASSIFICATION_LOSSES[c["classification"]](logits, pos, neg, c)
     l_reg = tf.reduce_sum(smooth_l1(residual_targets - reg, c["smooth_l1_threshold"]), -1)   # eq. 1.9
     reg_loss = tf.reduce_sum(l_reg * pos) / tf.maximum(tf.reduce_sum(pos), 1.0)
     return cls + reg_loss, cls, reg_loss

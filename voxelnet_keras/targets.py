@@ -4,7 +4,7 @@ import numpy as np
 from kitti.geometry import lidar_bev_rects
 from kitti.iou import bev_iou_pairs
 
-from .box_coder import decode, encode, yaw_residual
+from .box_coder import encode, yaw_residual
 
 POSITIVE, NEGATIVE, IGNORE = 1, 0, -1
 
@@ -120,10 +120,3 @@ def assign_targets(anchors, boxes, ignored, config):
     labels[positive] = POSITIVE
     residuals[positive] = encode(boxes[best_box[positive]], flat[positive])
     return labels, residuals
-
-
-def predicted_box_iou(regression, residuals, anchors):
-    """(P,) float32 BEV IoU of each anchor's predicted box (its regression decoded) with the box its
-    residual targets encode: the localisation quality a quality focal loss asks the score to be."""
-    predicted, target = decode(regression, anchors), decode(residuals, anchors)
-    return bev_iou_pairs(lidar_bev_rects(predicted), lidar_bev_rects(target)).astype(np.float32)

@@ -18,7 +18,6 @@ import numpy as np
 import kitti
 from kitti.eval import evaluate_frames
 
-from .anchors import make_anchors
 from .backend import tf
 from .data import epoch_order, tf_dataset
 from .loss import voxelnet_loss
@@ -108,7 +107,6 @@ class Trainer:
         self.worker_index, self.workers = worker(strategy)
         self.ema = config["train"]["ema_decay"] is not None
         self.threshold = config["inference"]["score_threshold"]
-        self.anchors = make_anchors(config).reshape(-1, 7)          # in the order of the labels
         with strategy.scope():
             self.model = build_model(config, batch_size=micro)
             self.optimizer = make_optimizer(config["train"])
@@ -146,8 +144,7 @@ class Trainer:
         with tf.GradientTape() as tape:
             # frozen: BatchNorm normalises by its moving averages, as inference will (training=False)
             score, regression = self.model(batch, training=not frozen)
-            loss, cls, reg = voxelnet_loss(score, regression, batch["labels"], batch["residuals"], self.config,
-                                           self.anchors)
+            loss, cls, reg = voxelnet_loss(score, regression, batch["labels"], batch["residuals"], self.config)
             scaled = self.optimizer.scale_loss(loss / (self.accum * self.replicas))
         grads = tape.gradient(scaled, self.model.trainable_variables)
         for acc, g in zip(self.accumulators, grads):
@@ -229,8 +226,7 @@ class Trainer:
     def _evaluate(self, batch):
         """Validation sees what inference sees (BatchNorm as the config's inference.batchnorm)."""
         score, regression = self.model(batch, training=False)
-        losses = tf.stack(voxelnet_loss(score, regression, batch["labels"], batch["residuals"], self.config,
-                                        self.anchors))
+        losses = tf.stack(voxelnet_loss(score, regression, batch["labels"], batch["residuals"], self.config))
         return losses, score_counts(score, batch["labels"], self.threshold), score, regression
 
     def validate(self, source, ids):
