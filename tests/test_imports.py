@@ -35,7 +35,7 @@ def reached(package, module):
 
 
 def test_inference_imports_no_training_module():
-    training = {"train", "trainer", "data", "targets", "augment", "loss", "distribute"}
+    training = {"train", "trainer", "data", "targets", "augment", "paste", "loss", "distribute"}
     for module in ("predict", "postprocess", "model"):
         assert not reached("voxelnet_keras", module) & training, module
     assert not reached("resnet_fastai", "inference") & {"train", "distributed", "crops"}   # recipe: shared by design

@@ -13,6 +13,7 @@ from voxelnet_keras.augment import augment, flip_y, perturb_boxes
 from voxelnet_keras.config import grid_shape, load_config
 from kitti.io import finite_points
 from voxelnet_keras.data import FrameSource, ground_truth
+from voxelnet_keras.paste import paste_objects
 from voxelnet_keras.postprocess import merge_clusters, rotated_nms
 from voxelnet_keras.box_coder import decode, encode, yaw_residual
 from voxelnet_keras.targets import IGNORE, NEGATIVE, POSITIVE, anchor_box_pairs, assign_targets
@@ -284,6 +285,66 @@ def test_augmentation_keeps_points_in_boxes_and_reverts_collisions(sample):
     _, moved = perturb_boxes(np.zeros((0, 4), np.float32), twins, np.random.default_rng(0), 0.3, 1.0)
     assert kitti.bev_iou(moved[:1, [0, 1, 3, 4, 6]], moved[1:, [0, 1, 3, 4, 6]])[0, 0] == 0
     assert (moved != twins).any(1).sum() <= 1
+
+
+def pasting(config, counts):
+    return {**config, "augment": {**config["augment"], "paste": {**config["augment"]["paste"], **counts}}}
+
+
+def test_the_object_bank_holds_the_seen_objects_of_the_pasted_classes(sample):
+    """fill_bank keeps the Cars (the only pasted class here) that are not ignored and hold at least
+    paste_min_points points, with exactly their points; nothing without augmentation or counts."""
+    config = pasting(PAPER, {"Car": 3})
+    source = FrameSource(sample.root, config, augment=True)
+    frames = sample.ids("sample")
+    source.fill_bank(frames)
+    expected = 0
+    for frame in frames:
+        points, calib, _ = source.cloud(frame)
+        cars = [o for o in sample.labels(frame) if o.type == "Car"]
+        boxes = kitti.camera_to_lidar_boxes(np.array([o.box3d for o in cars]).reshape(-1, 7), calib)
+        expected += int((kitti.points_in_lidar_boxes(points, boxes).sum(0) >= 5).sum())
+    assert expected >= 5 and len(source.bank) == expected
+    for obj in source.bank:
+        assert obj.name == "Car" and len(obj.points) >= 5
+        assert kitti.points_in_lidar_boxes(obj.points, obj.box).all()
+    for quiet in (FrameSource(sample.root, config), FrameSource(sample.root, PAPER, augment=True)):
+        quiet.fill_bank(frames)
+        assert quiet.bank == []
+
+
+def test_pasted_objects_overlap_nothing_and_replace_the_points_where_they_stand(sample):
+    """Each pasted box comes from another frame, overlaps no box of the frame nor another pasted box
+    (BEV), holds exactly its own points (the frame's points there are taken out), and the frame's
+    own boxes keep theirs; with nothing to paste, the frame and the random stream are untouched."""
+    config = pasting(PAPER, {"Car": 4, "Pedestrian": 2, "Cyclist": 2})
+    source = FrameSource(sample.root, config, augment=True)
+    frames = sample.ids("sample")
+    source.fill_bank(frames)
+    pasted_any = 0
+    for seed, frame in enumerate(frames):
+        points, boxes, ignored, members = source.frame(frame)
+        p, b, ig, m = paste_objects(points, boxes, ignored, members, source.bank, config["augment"]["paste"],
+                                    np.random.default_rng(seed), frame)
+        new = b[len(boxes):]
+        pasted_any += len(new)
+        np.testing.assert_array_equal(b[:len(boxes)], boxes)
+        assert not ig[len(boxes):].any() and np.array_equal(ig[:len(boxes)], ignored)
+        rects = lidar_bev_rects(b)
+        overlap = bev_iou(rects, rects) > 0
+        assert not (overlap & ~np.eye(len(b), dtype=bool))[len(boxes):].any()
+        np.testing.assert_array_equal(m, kitti.points_in_lidar_boxes(p, b))
+        for k, box in enumerate(new):
+            own = [o for o in source.bank if np.array_equal(o.box, box)]
+            assert len(own) == 1 and own[0].frame_id != frame
+            assert m[:, len(boxes) + k].sum() == len(own[0].points)
+        np.testing.assert_array_equal(m[:, :len(boxes)].sum(0), members.sum(0))
+    assert pasted_any >= 3
+    points, boxes, ignored, members = source.frame(frames[0])
+    rng = np.random.default_rng(0)
+    same = paste_objects(points, boxes, ignored, members, source.bank, {"Car": 0}, rng, frames[0])
+    assert all(x is y for x, y in zip(same, (points, boxes, ignored, members)))
+    assert rng.uniform() == np.random.default_rng(0).uniform()
 
 
 def test_kept_frames_give_the_same_examples_and_stay_unchanged(sample):

@@ -151,7 +151,8 @@ def test_an_older_run_config_is_upgraded_in_one_place_or_refused(tmp_path):
     from voxelnet_keras.config import VERSION, load_config
     (tmp_path / "config.json").write_text(json.dumps(older(load_config("demo"), 1)))
     upgraded = load_config(str(tmp_path / "config.json"))
-    assert upgraded["version"] == VERSION == 5
+    assert upgraded["version"] == VERSION == 6
+    assert not any(upgraded["augment"]["paste"].values())
     assert upgraded["train"]["precision"] == "fp32" and upgraded["train"]["optimizer"] == "sgd"
     assert upgraded["loss"]["classification"] == "eq_1_8" and upgraded["voxel_offsets"] == ["mean"]
     assert upgraded["train"]["ema_decay"] is None and upgraded["anchor"]["extra_sizes"] == []
@@ -165,7 +166,7 @@ def test_an_older_run_config_is_upgraded_in_one_place_or_refused(tmp_path):
                                                       "anchor": {**demo["anchor"], "extra_sizes": []},
                                                       "targets": {**demo["targets"], "iou": "rotated"}}
     (tmp_path / "future.json").write_text(json.dumps({**load_config("demo"), "version": 9}))
-    with pytest.raises(ValueError, match="config version 9; this code reads versions 1 to 5"):
+    with pytest.raises(ValueError, match="config version 9; this code reads versions 1 to 6"):
         load_config(str(tmp_path / "future.json"))
     lacking = load_config("demo")
     del lacking["anchor"]

@@ -7,7 +7,7 @@ import numpy as np
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 ROOT_CONFIG = CONFIG_DIR / "paper.json"      # every config is paper.json with some values changed
-VERSION = 5                                  # paper.json's "version": raise it when a key is added or changes meaning
+VERSION = 6                                  # paper.json's "version": raise it when a key is added or changes meaning
 # The keys a run config of each older version lacks, with the value the code of that version used
 # without them, so an old run infers as it trained. Version 1: no "version" key (before 2026-12-18).
 ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "sparse",
@@ -19,7 +19,9 @@ ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "spar
                    "inference": {"merge_iou": None, "batchnorm": "frame"}},
                2: {"train": {"ema_decay": None}},
                3: {"anchor": {"extra_sizes": []}},
-               4: {"targets": {"iou": "rotated"}}}
+               4: {"targets": {"iou": "rotated"}},
+               5: {"augment": {"paste": {"Car": 0, "Van": 0, "Truck": 0, "Pedestrian": 0, "Cyclist": 0},
+                               "paste_min_points": 5}}}
 
 
 def _kind(value):
@@ -72,6 +74,7 @@ def load_config(name_or_path):
     check_ranges(config, path)
     check_extra_anchor_sizes(config, path)
     check_nearest_axis(config, path)
+    check_paste_counts(config, path)
     return config
 
 
@@ -111,7 +114,7 @@ RANGES = {("train", "epochs"): (1, None), ("train", "batch_size"): (1, None), ("
           ("inference", "max_detections"): (1, None), ("inference", "pre_nms_top_k"): (1, None),
           ("targets", "positive_iou"): (0, 1), ("targets", "negative_iou"): (0, 1), ("max_points_per_voxel",): (1, None),
           ("loss", "focal_alpha"): (0, 1), ("loss", "focal_gamma"): (0, None), ("augment", "flip_probability"): (0, 1),
-          ("train", "ema_decay"): (0, 1)}
+          ("train", "ema_decay"): (0, 1), ("augment", "paste_min_points"): (1, None)}
 CHOICES = {("loss", "classification"): ("eq_1_8", "focal"), ("train", "optimizer"): ("sgd", "adam", "adamw"),
            ("inference", "batchnorm"): ("frame", "moving"), ("middle",): ("dense", "sparse"),
            ("targets", "iou"): ("rotated", "nearest_axis")}
@@ -154,6 +157,14 @@ def check_nearest_axis(config, where):
         raise ValueError(f"{where}: config key 'targets.iou' is 'nearest_axis', which matches boxes turned to the "
                          f"nearest multiple of 90 degrees, but 'anchor.yaws_deg' has {off_axis}; use anchors at "
                          "multiples of 90 degrees or 'rotated'")
+
+
+def check_paste_counts(config, where):
+    """augment.paste: how many objects of each class ground-truth sampling pastes, whole numbers from 0."""
+    for name, count in config["augment"]["paste"].items():
+        if not isinstance(count, int) or isinstance(count, bool) or count < 0:
+            raise ValueError(f"{where}: config key 'augment.paste.{name}' is {count!r}; expected a whole number "
+                             "of objects, 0 or more")
 
 
 def weights_config(weights):

@@ -7,14 +7,21 @@ from kitti.io import finite_points
 
 from .anchors import make_anchors
 from .augment import augment
+from .paste import BankObject, paste_objects
 from .targets import assign_targets
 from .voxelize import point_features, voxelize
+
+
+def kept_objects(objects, config):
+    """The labels of the positive and ignored classes, in file order: the boxes `ground_truth` gives."""
+    classes = config["classes"]
+    return [o for o in objects if o.type in classes["positive"] or o.type in classes["ignored"]]
 
 
 def ground_truth(objects, calib, config):
     """LiDAR boxes (G, 7) of the positive and ignored classes, and which are ignored."""
     classes = config["classes"]
-    kept = [o for o in objects if o.type in classes["positive"] or o.type in classes["ignored"]]
+    kept = kept_objects(objects, config)
     boxes = kitti.camera_to_lidar_boxes(np.array([o.box3d for o in kept]).reshape(-1, 7), calib)
     return boxes.astype(np.float32), np.array([o.type in classes["ignored"] for o in kept], bool)
 
@@ -42,12 +49,16 @@ class FrameSource:
         self.seed = seed
         self.cache_bytes = cache_bytes
         self._frames, self._held = {}, 0
+        self.bank = []
 
     def cloud(self, frame_id):
         """FOV-cropped, finite points of a frame (paper 2.1) and its calibration and image shape."""
         calib, shape = self.data.calib(frame_id), self.data.image_shape(frame_id)
         points = finite_points(self.data.velodyne(frame_id), f"frame {frame_id}")
         return points[kitti.fov_mask(points, calib, shape)], calib, shape
+
+    def objects(self, frame_id):
+        return self.data.labels(frame_id) if self.data.has_labels(frame_id) else []
 
     def frame(self, frame_id):
         """What stays the same from epoch to epoch: the cropped points, the LiDAR boxes, which
@@ -56,8 +67,7 @@ class FrameSource:
         if frame_id in self._frames:
             return self._frames[frame_id]
         points, calib, _ = self.cloud(frame_id)
-        objects = self.data.labels(frame_id) if self.data.has_labels(frame_id) else []
-        boxes, ignored = ground_truth(objects, calib, self.config)
+        boxes, ignored = ground_truth(self.objects(frame_id), calib, self.config)
         members = points_in_lidar_boxes(points, boxes)            # counted once: for both uses
         kept = (points, boxes, ignored | unseen(members, self.config), members)
         size = sum(a.nbytes for a in kept)
@@ -67,10 +77,27 @@ class FrameSource:
             self._frames[frame_id], self._held = kept, self._held + size
         return kept
 
+    def fill_bank(self, ids):
+        """The objects ground-truth sampling draws from (`augment.paste`): those of the pasted
+        classes in frames `ids` (the training split) that are not ignored and hold at least
+        `augment.paste_min_points` points."""
+        a = self.config["augment"]
+        if not (self.augment and any(a["paste"].values())):
+            return
+        for frame_id in ids:
+            points, boxes, ignored, members = self.frame(frame_id)
+            names = [o.type for o in kept_objects(self.objects(frame_id), self.config)]
+            for g, name in enumerate(names):
+                if a["paste"].get(name) and not ignored[g] and members[:, g].sum() >= a["paste_min_points"]:
+                    self.bank.append(BankObject(frame_id, name, boxes[g].copy(), points[members[:, g]].copy()))
+
     def example(self, frame_id, epoch=0):
         rng = np.random.default_rng([self.seed, epoch, int(frame_id)])
         points, boxes, ignored, members = self.frame(frame_id)
         if self.augment:
+            if self.bank:
+                points, boxes, ignored, members = paste_objects(points, boxes, ignored, members, self.bank,
+                                                                self.config["augment"]["paste"], rng, frame_id)
             points, boxes = augment(points, boxes, rng, self.config, members)
         voxels = voxelize(points, self.config, rng)
         labels, residuals = assign_targets(self.anchors, boxes, ignored, self.config)

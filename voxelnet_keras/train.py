@@ -140,6 +140,7 @@ def main(argv=None):
         precision = training_precision(config, args.precision)
         source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
         ids = check_frames(source.data, args.split)
+        source.fill_bank(ids)
         val_source = FrameSource(args.data_root, config) if args.val_split else None
         val_ids = check_frames(val_source.data, args.val_split) if val_source else []
     except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
