@@ -41,9 +41,11 @@ def moderate_ap(gts, dets):
 
 
 def keeping_threshold(gts, dets):
-    """The highest threshold on the THRESHOLD_STEP grid at which the moderate AP is still that of every
-    candidate. The AP cannot rise with the threshold (dropping the lowest-scored boxes only cuts the
-    curve's far end), so the grid is bisected."""
+    """The highest threshold on the THRESHOLD_STEP grid at which the moderate AP is at least that of
+    every candidate. Raising the threshold cuts the curve's far end, so the AP falls in R11 steps; it
+    rises only a little first, where a dropped low-scored box had taken an object from a better-scored
+    one (the devkit gives each object the candidate that overlaps it most). So the grid is bisected:
+    a scan of every step found the same threshold (docs/experiments.md, 2026-12-22)."""
     grid = np.round(np.arange(CANDIDATE_SCORE, 1.0, THRESHOLD_STEP), 6)
     full = moderate_ap(gts, dets)
     low, high = 0, len(grid)                 # grid[low] keeps the AP; grid[high] (past the end) may not
