@@ -37,7 +37,10 @@ def paste_objects(points, boxes, ignored, members, bank, counts, rng, frame_id):
         return points, boxes, ignored, members
     new_boxes = np.stack([o.box for o in kept]).astype(boxes.dtype)
     outside = ~points_in_lidar_boxes(points, new_boxes).any(1)
-    points = np.concatenate([points[outside]] + [o.points for o in kept]).astype(points.dtype)
-    boxes = np.concatenate([boxes, new_boxes])
+    pasted = np.concatenate([o.points for o in kept]).astype(points.dtype)
+    all_boxes = np.concatenate([boxes, new_boxes])
+    # the frame's points left lie in none of the new boxes: only the pasted points' rows are new
+    members = np.concatenate([np.pad(members[outside], ((0, 0), (0, len(kept)))),
+                              points_in_lidar_boxes(pasted, all_boxes)])
     ignored = np.concatenate([ignored, np.zeros(len(kept), bool)])
-    return points, boxes, ignored, points_in_lidar_boxes(points, boxes)
+    return np.concatenate([points[outside], pasted]), all_boxes, ignored, members
