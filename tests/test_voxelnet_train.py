@@ -160,11 +160,13 @@ def test_an_older_run_config_is_upgraded_in_one_place_or_refused(tmp_path):
     assert upgraded["rpn"] == load_config("demo")["rpn"]               # what it had is kept
     demo = load_config("demo")
     (tmp_path / "v2.json").write_text(json.dumps(older(demo, 2)))
-    # 2 lacks only the average, which that code did not keep, and the extra anchor sizes and the
-    # nearest-axis matching it did not have
+    # 2 lacks only the average, which that code did not keep, and the extra anchor sizes, the
+    # nearest-axis matching and the pasting it did not have
+    nothing_pasted = {name: 0 for name in demo["augment"]["paste"]}
     assert load_config(str(tmp_path / "v2.json")) == {**demo, "train": {**demo["train"], "ema_decay": None},
                                                       "anchor": {**demo["anchor"], "extra_sizes": []},
-                                                      "targets": {**demo["targets"], "iou": "rotated"}}
+                                                      "targets": {**demo["targets"], "iou": "rotated"},
+                                                      "augment": {**demo["augment"], "paste": nothing_pasted}}
     (tmp_path / "future.json").write_text(json.dumps({**load_config("demo"), "version": 9}))
     with pytest.raises(ValueError, match="config version 9; this code reads versions 1 to 6"):
         load_config(str(tmp_path / "future.json"))
