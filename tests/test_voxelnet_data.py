@@ -313,6 +313,21 @@ def test_the_object_bank_holds_the_seen_objects_of_the_pasted_classes(sample):
         assert quiet.bank == []
 
 
+def test_the_bank_report_names_a_pasted_class_the_training_split_lacks(sample):
+    """`demo` pastes vans, trucks, pedestrians and cyclists; the six sample frames label no van and
+    one truck, two pedestrians and one cyclist, each seen by at least 5 points: the report says so,
+    and says nothing when nothing is pasted."""
+    frames = sample.ids("sample")
+    source = FrameSource(sample.root, load_config("demo"), augment=True)
+    source.fill_bank(frames)
+    assert source.bank_report() == ("ground-truth sampling: a bank of 0 Van, 1 Truck, 2 Pedestrian, 1 Cyclist "
+                                    "(objects with at least 5 points); no Van of the training split qualifies, "
+                                    "so none is pasted")
+    for quiet in (FrameSource(sample.root, load_config("demo")), FrameSource(sample.root, PAPER, augment=True)):
+        quiet.fill_bank(frames)
+        assert quiet.bank_report() is None
+
+
 def test_pasted_objects_overlap_nothing_and_replace_the_points_where_they_stand(sample):
     """Each pasted box comes from another frame, overlaps no box of the frame nor another pasted box
     (BEV), holds exactly its own points (the frame's points there are taken out), and the frame's

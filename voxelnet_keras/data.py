@@ -1,4 +1,6 @@
 """The input pipeline: read, FOV crop, augment, voxelise, targets; batched with tf.data."""
+from collections import Counter
+
 import numpy as np
 
 import kitti
@@ -90,6 +92,19 @@ class FrameSource:
             for g, name in enumerate(names):
                 if a["paste"].get(name) and not ignored[g] and members[:, g].sum() >= a["paste_min_points"]:
                     self.bank.append(BankObject(frame_id, name, boxes[g].copy(), points[members[:, g]].copy()))
+
+    def bank_report(self):
+        """One line on what ground-truth sampling draws from: the bank's objects of each pasted class,
+        and the pasted classes it holds none of (so none is pasted); None when nothing is pasted."""
+        a = self.config["augment"]
+        pasted = [name for name, count in a["paste"].items() if count]
+        if not (self.augment and pasted):
+            return None
+        held = Counter(o.name for o in self.bank)
+        line = (f"ground-truth sampling: a bank of {', '.join(f'{held[n]} {n}' for n in pasted)} "
+                f"(objects with at least {a['paste_min_points']} points)")
+        missing = [n for n in pasted if not held[n]]
+        return line + (f"; no {', '.join(missing)} of the training split qualifies, so none is pasted" if missing else "")
 
     def example(self, frame_id, epoch=0):
         rng = np.random.default_rng([self.seed, epoch, int(frame_id)])

@@ -141,6 +141,8 @@ def main(argv=None):
         source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
         ids = check_frames(source.data, args.split)
         source.fill_bank(ids)
+        if report := source.bank_report():
+            print(report)
         val_source = FrameSource(args.data_root, config) if args.val_split else None
         val_ids = check_frames(val_source.data, args.val_split) if val_source else []
     except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
