@@ -83,26 +83,30 @@ class FrameSource:
         """The objects ground-truth sampling draws from (`augment.paste`): those of the pasted
         classes in frames `ids` (the training split) that are not ignored and hold at least
         `augment.paste_min_points` points."""
-        a = self.config["augment"]
-        if not (self.augment and any(a["paste"].values())):
+        pasted, least = self.pasted_classes(), self.config["augment"]["paste_min_points"]
+        if not pasted:
             return
         for frame_id in ids:
             points, boxes, ignored, members = self.frame(frame_id)
             names = [o.type for o in kept_objects(self.objects(frame_id), self.config)]
             for g, name in enumerate(names):
-                if a["paste"].get(name) and not ignored[g] and members[:, g].sum() >= a["paste_min_points"]:
+                if name in pasted and not ignored[g] and members[:, g].sum() >= least:
                     self.bank.append(BankObject(frame_id, name, boxes[g].copy(), points[members[:, g]].copy()))
+
+    def pasted_classes(self):
+        """The classes ground-truth sampling pastes (`augment.paste` above 0), in config order; none
+        without augmentation."""
+        return [name for name, count in self.config["augment"]["paste"].items() if count] if self.augment else []
 
     def bank_report(self):
         """One line on what ground-truth sampling draws from: the bank's objects of each pasted class,
         and the pasted classes it holds none of (so none is pasted); None when nothing is pasted."""
-        a = self.config["augment"]
-        pasted = [name for name, count in a["paste"].items() if count]
-        if not (self.augment and pasted):
+        pasted = self.pasted_classes()
+        if not pasted:
             return None
         held = Counter(o.name for o in self.bank)
         line = (f"ground-truth sampling: a bank of {', '.join(f'{held[n]} {n}' for n in pasted)} "
-                f"(objects with at least {a['paste_min_points']} points)")
+                f"(objects with at least {self.config['augment']['paste_min_points']} points)")
         missing = [n for n in pasted if not held[n]]
         return line + (f"; no {', '.join(missing)} of the training split qualifies, so none is pasted" if missing else "")
 
