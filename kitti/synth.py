@@ -1,23 +1,29 @@
-"""Synthetic KITTI: ray-cast LiDAR and rendered camera images of simple street scenes.
+"""Synthetic KITTI: ray-cast LiDAR and rendered camera images of street scenes.
 
 `python -m kitti.synth --out DIR --frames N --seed S` writes a complete KITTI layout
-(training/{velodyne,image_2,calib,label_2}, ImageSets/{train,val}.txt), so the detector,
+(training/{velodyne,image_2,calib,label_2}, ImageSets/{train,val,test}.txt), so the detector,
 the classifier and the fusion can be trained and shown without the real dataset.
 
-One scene feeds both sensors: every object is a few oriented boxes ("parts") in the
-LiDAR frame; a Velodyne HDL-64E (64 beams from +2 to -24.8 degrees, a full turn) and
-the image_2 camera of a real KITTI calibration cast rays into the same parts. Labels
-come from the scene: the 2D box is the projected 3D box clipped to the image (as
-KITTI's are), truncation from that clipping, occlusion from the render's depth buffer.
+One scene feeds both sensors: every object is a few oriented boxes ("parts") in the LiDAR frame
+over a ground plane; a spinning 64-beam LiDAR and the image_2 camera of a real KITTI calibration
+cast rays into the same parts. Labels come from the scene: the 2D box is the projected 3D box
+clipped to the image (as KITTI's are), truncation from that clipping, occlusion from the render's
+depth buffer. Two kinds of scene (`--scenes`): `kitti` (the default, `kitti.streets`: KITTI's class
+mix and sizes, several body shapes a class with the test split's held out, parked rows, clutter,
+sloped ground and kerbs, an HDL-64E whose rays can return nothing) and `simple` (`kitti.simple_scenes`:
+one template a class, evenly spaced beams that always return; the fusion demo's frames).
 """
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from . import simple_scenes, streets
 from .calib import Calibration
 from .geometry import box2d_from_corners, box3d_corners, lidar_to_camera_boxes, observation_angle
 from .io import Object3D, write_bytes_atomic, write_labels, write_png_atomic, write_text_atomic
+from .simple_scenes import SENSOR_HEIGHT
 
 # The calibration of KITTI training frames 000001-000005 (image 1242 x 375).
 CALIB_TEXT = """\
@@ -30,29 +36,27 @@ Tr_velo_to_cam: 7.533745e-03 -9.999714e-01 -6.166020e-04 -4.069766e-03 1.480249e
 Tr_imu_to_velo: 9.999976e-01 7.553071e-04 -2.035826e-03 -8.086759e-01 -7.854027e-04 9.998898e-01 -1.482298e-02 3.195559e-01 2.024406e-03 1.482454e-02 9.998881e-01 -7.997231e-01
 """
 IMAGE_SHAPE = (375, 1242)
-SENSOR_HEIGHT = 1.73           # the Velodyne sits this far above the road (LiDAR z of the ground)
-BEAMS = np.linspace(2.0, -24.8, 64)
-AZIMUTH_STEPS = 1800           # 0.2 degree steps, a full turn
 MAX_RANGE = 120.0
+AZIMUTH_STEPS = 1800           # 0.2 degree steps, a full turn
 
-# Mean (h, w, l) in metres, from KITTI's label statistics, and the parts of each class as
-# (x0, x1, y0, y1, z0, z1) fractions of the box (x along l, y along w, z up from the bottom).
-CLASSES = {
-    "Car": ((1.53, 1.63, 3.88), [((0, 1, 0, 1, 0.12, 0.55), "paint"), ((0.2, 0.75, 0.05, 0.95, 0.55, 1), "glass"),
-                                 ((0.08, 0.25, 0, 1, 0, 0.25), "tyre"), ((0.75, 0.92, 0, 1, 0, 0.25), "tyre")]),
-    "Van": ((2.21, 1.90, 5.08), [((0, 1, 0, 1, 0.1, 0.92), "paint"), ((0.78, 1, 0.05, 0.95, 0.55, 0.9), "glass"),
-                                 ((0.1, 0.22, 0, 1, 0, 0.2), "tyre"), ((0.78, 0.9, 0, 1, 0, 0.2), "tyre")]),
-    "Truck": ((3.25, 2.59, 10.11), [((0, 0.76, 0, 1, 0.12, 1), "cargo"), ((0.8, 1, 0.02, 0.98, 0.12, 0.8), "paint"),
-                                    ((0.82, 1, 0.05, 0.95, 0.8, 0.78), "glass"), ((0.05, 0.7, 0, 1, 0, 0.12), "tyre"),
-                                    ((0.8, 0.95, 0, 1, 0, 0.12), "tyre")]),
-    "Pedestrian": ((1.76, 0.66, 0.84), [((0.3, 0.7, 0.1, 0.45, 0, 0.48), "trousers"), ((0.3, 0.7, 0.55, 0.9, 0, 0.48), "trousers"),
-                                        ((0.25, 0.75, 0.05, 0.95, 0.48, 0.86), "shirt"), ((0.35, 0.65, 0.3, 0.7, 0.86, 1), "skin")]),
-    "Cyclist": ((1.74, 0.60, 1.76), [((0, 0.35, 0.42, 0.58, 0, 0.38), "tyre"), ((0.65, 1, 0.42, 0.58, 0, 0.38), "tyre"),
-                                     ((0.2, 0.8, 0.45, 0.55, 0.3, 0.5), "frame"), ((0.3, 0.65, 0.15, 0.85, 0.5, 0.85), "shirt"),
-                                     ((0.38, 0.58, 0.3, 0.7, 0.85, 1), "skin")]),
-}
-CLASS_NAMES = list(CLASSES)
-FIXED_COLOURS = {"glass": (40, 50, 60), "tyre": (20, 20, 20), "skin": (210, 160, 130), "frame": (60, 60, 70)}
+
+@dataclass(frozen=True)
+class Sensor:
+    """A spinning 64-beam LiDAR: beam elevations (degrees) and whether rays can return nothing."""
+    beams: tuple
+    dropouts: bool
+
+
+# Evenly spaced beams, every ray returning: the simple scenes' sensor.
+EVEN_64 = Sensor(tuple(np.linspace(2.0, -24.8, 64)), dropouts=False)
+# The Velodyne HDL-64E S2: an upper block of 32 lasers from +2.0 to -8.33 degrees (about 1/3 degree
+# apart) and a lower block of 32 from -8.83 to -24.33 (about 1/2 degree apart), as its manual gives.
+HDL64E = Sensor(tuple(np.concatenate([np.linspace(2.0, -8.33, 32), np.linspace(-8.83, -24.33, 32)])), dropouts=True)
+# Material -> (probability of a return at normal incidence and short range, range noise sd in metres).
+RETURNS = {"glass": (0.3, 0.02), "vegetation": (0.85, 0.08)}
+DEFAULT_RETURN = (1.0, 0.02)
+SIGNAL_RANGE = 30.0            # metres: the return's strength falls as (SIGNAL_RANGE / r)^2 ...
+SIGNAL_SCALE = 0.005           # ... times reflectance times cos(incidence); P(return) = 1 - exp(-strength / this)
 GROUND_COLOUR = np.array([95, 95, 100], dtype=np.float32)
 SKY_COLOUR = np.array([170, 200, 235], dtype=np.float32)
 LIGHT = np.array([0.4, 0.3, 0.87]) / np.linalg.norm([0.4, 0.3, 0.87])
@@ -65,14 +69,22 @@ def calibration():
 
 
 class Scene:
-    """Oriented boxes in the LiDAR frame: centre (B, 3), half size (B, 3), yaw (B,), colour, owner."""
+    """Oriented boxes in the LiDAR frame (centre, half size, yaw, colour, reflectance, owner, material)
+    over a ground plane z = ground[0] + ground[1] x + ground[2] y of reflectance `ground_reflectance`."""
 
-    def __init__(self):
-        self.centre, self.half, self.yaw, self.colour, self.reflect, self.owner = [], [], [], [], [], []
+    def __init__(self, ground=(-SENSOR_HEIGHT, 0.0, 0.0), ground_reflectance=0.25):
+        self.centre, self.half, self.yaw, self.colour, self.reflect, self.owner, self.material = \
+            [], [], [], [], [], [], []
+        self.ground, self.ground_reflectance = tuple(ground), ground_reflectance
 
-    def add(self, centre, size, yaw, colour, reflectance, owner):
+    def add(self, centre, size, yaw, colour, reflectance, owner, material):
         self.centre.append(centre); self.half.append(np.asarray(size) / 2); self.yaw.append(yaw)
         self.colour.append(colour); self.reflect.append(reflectance); self.owner.append(owner)
+        self.material.append(material)
+
+    def ground_z(self, x, y):
+        z0, gx, gy = self.ground
+        return z0 + gx * np.asarray(x) + gy * np.asarray(y)
 
     def arrays(self):
         return (np.array(self.centre, np.float32), np.array(self.half, np.float32),
@@ -114,17 +126,22 @@ class Scene:
         normal = np.zeros((n, 3), np.float32)
         normal[ray[first]] = np.stack([local_n[:, 0] * cb - local_n[:, 1] * sb,
                                        local_n[:, 0] * sb + local_n[:, 1] * cb, local_n[:, 2]], -1)
+        # The ground plane z = z0 + gx x + gy y: o_z + t d_z = z0 + gx (o_x + t d_x) + gy (o_y + t d_y).
+        z0, gx, gy = self.ground
+        rise = z0 + gx * origin[0] + gy * origin[1] - origin[2]
+        fall = dirs[:, 2] - gx * dirs[:, 0] - gy * dirs[:, 1]
         with np.errstate(divide="ignore"):
-            t_ground = np.where(dirs[:, 2] < 0, (-SENSOR_HEIGHT - origin[2]) / dirs[:, 2], np.inf)
+            t_ground = np.where(fall < 0, rise / fall, np.inf)
         ground = t_ground < best_t
         t = np.minimum(t_ground, best_t)
         best[ground] = -1
-        normal[ground] = (0, 0, 1)
+        normal[ground] = np.array([-gx, -gy, 1]) / np.sqrt(1 + gx * gx + gy * gy)
         return t, normal, best, (ray, part, t_in)
 
     @staticmethod
     def _candidates(origin, dirs, centre, half, yaw):
-        """(ray, part) pairs whose direction lies in the part's angular bounding box."""
+        """(ray, part) pairs, ray-major, whose direction lies in the part's angular bounding box: the rays
+        sorted by azimuth once, each part's azimuth interval looked up in them, then its elevations."""
         if len(centre) == 0:
             return np.zeros(0, int), np.zeros(0, int)
         signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T     # (8, 3)
@@ -137,94 +154,68 @@ class Scene:
         spread = np.abs((az - mid[:, None] + np.pi) % (2 * np.pi) - np.pi).max(1)
         el = np.arctan2(corners[..., 2], np.hypot(corners[..., 0], corners[..., 1]))
         inside = np.linalg.norm(centre - origin, axis=1) < np.linalg.norm(half, axis=1)
-        spread = np.where(inside, np.pi, spread)
+        margin = 1e-3
+        spread = np.where(inside, np.pi, spread) + margin
         ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
         ray_el = np.arctan2(dirs[:, 2], np.hypot(dirs[:, 0], dirs[:, 1]))
-        margin = 1e-3
-        close = np.abs((ray_az[:, None] - mid[None] + np.pi) % (2 * np.pi) - np.pi) <= spread + margin
-        close &= (ray_el[:, None] >= el.min(1) - margin) & (ray_el[:, None] <= el.max(1) + margin)
-        close |= inside[None]
-        return np.nonzero(close)
+        order = np.argsort(ray_az, kind="stable")
+        sorted_az = ray_az[order]
+        # Each part's interval [mid - spread, mid + spread], wrapped into [-pi, pi) as up to two pieces.
+        lo, hi = mid - spread, mid + spread
+        pieces = [(np.maximum(lo, -np.pi), np.minimum(hi, np.pi)), (lo + 2 * np.pi, np.full_like(lo, np.pi)),
+                  (np.full_like(hi, -np.pi), hi - 2 * np.pi)]
+        rays, parts = [], []
+        for a, b in pieces:
+            start, stop = np.searchsorted(sorted_az, a, "left"), np.searchsorted(sorted_az, b, "right")
+            count = np.maximum(stop - start, 0)
+            part = np.repeat(np.arange(len(centre)), count)
+            within = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+            rays.append(order[np.repeat(start, count) + within]); parts.append(part)
+        ray, part = np.concatenate(rays), np.concatenate(parts)
+        keep = (ray_el[ray] >= el.min(1)[part] - margin) & (ray_el[ray] <= el.max(1)[part] + margin) | inside[part]
+        ray, part = ray[keep], part[keep]
+        pair = np.unique(ray.astype(np.int64) * len(centre) + part)
+        return pair // len(centre), pair % len(centre)
 
 
-def sample_objects(rng, scene, n_extra):
-    """Place one object of every class plus `n_extra` more, in the camera's view, apart."""
-    names = CLASS_NAMES + list(rng.choice(CLASS_NAMES, n_extra, p=[0.4, 0.15, 0.1, 0.2, 0.15]))
-    objects = []
-    for name in names:
-        (h, w, l), parts = CLASSES[name]
-        size = np.array([l, w, h]) * rng.uniform(0.9, 1.1, 3)
-        for _ in range(50):
-            distance = rng.uniform(6, 45)
-            bearing = rng.uniform(-0.55, 0.55) * (0.6 if distance < 12 else 1)
-            x, y = distance * np.cos(bearing), distance * np.sin(bearing)
-            yaw = rng.choice([0, np.pi / 2, np.pi, -np.pi / 2]) + rng.normal(0, 0.3) if name != "Pedestrian" \
-                else rng.uniform(-np.pi, np.pi)
-            radius = np.hypot(size[0], size[1]) / 2
-            if all(np.hypot(x - ox, y - oy) > radius + orad + 0.5 for ox, oy, orad, *_ in objects):
-                break
-        else:
-            continue
-        objects.append((x, y, radius, name, size, yaw))
-        base = {"paint": rng.integers(30, 230, 3), "cargo": rng.integers(120, 250, 3),
-                "shirt": rng.integers(20, 250, 3), "trousers": rng.integers(10, 120, 3)}
-        reflectance = rng.uniform(0.1, 0.9)
-        for (x0, x1, y0, y1, z0, z1), material in parts:
-            colour = FIXED_COLOURS.get(material, base.get(material))
-            local = np.array([(x0 + x1) / 2 - 0.5, (y0 + y1) / 2 - 0.5, (z0 + z1) / 2]) * size
-            cy, sy = np.cos(yaw), np.sin(yaw)
-            centre = (x + local[0] * cy - local[1] * sy, y + local[0] * sy + local[1] * cy,
-                      -SENSOR_HEIGHT + local[2])
-            scene.add(centre, [(x1 - x0) * size[0], (y1 - y0) * size[1], abs(z1 - z0) * size[2]], yaw,
-                      colour, reflectance, len(objects) - 1)
-    return [(name, np.array([x, y, -SENSOR_HEIGHT + size[2] / 2, *size, yaw])) for x, y, _, name, size, yaw in objects]
-
-
-def sample_clutter(rng, scene, calib):
-    """One or two far, unlabelled vehicles: KITTI marks such regions DontCare (2D box only)."""
-    labels = []
-    for _ in range(rng.integers(1, 3)):
-        distance, bearing = rng.uniform(55, 75), rng.uniform(-0.3, 0.3)
-        size = np.array([4.0, 1.7, 1.6])
-        x, y = distance * np.cos(bearing), distance * np.sin(bearing)
-        scene.add((x, y, -SENSOR_HEIGHT + size[2] / 2), size, rng.uniform(-np.pi, np.pi),
-                  rng.integers(30, 230, 3), 0.5, -1)
-        box = lidar_to_camera_boxes(np.array([[x, y, -SENSOR_HEIGHT + size[2] / 2, *size, 0.0]]), calib)
-        x1, y1, x2, y2 = box2d_from_corners(box3d_corners(box), calib, IMAGE_SHAPE)[0]
-        labels.append(Object3D("DontCare", -1, -1, -10, (x1, y1, x2, y2), -1, -1, -1, -1000, -1000, -1000, -10))
-    return labels
-
-
-def sample_background(rng, scene):
-    """Buildings along both sides of the road and poles."""
-    for side in (-1, 1):
-        x = rng.uniform(-30, 0)
-        while x < 80:
-            length, depth, height = rng.uniform(8, 25), rng.uniform(5, 10), rng.uniform(4, 14)
-            offset = rng.uniform(9, 16)
-            scene.add((x + length / 2, side * (offset + depth / 2), -SENSOR_HEIGHT + height / 2),
-                      (length, depth, height), 0.0, rng.integers(90, 200, 3), rng.uniform(0.05, 0.4), -1)
-            x += length + rng.uniform(1, 6)
-    for _ in range(rng.integers(3, 8)):
-        scene.add((rng.uniform(5, 60), rng.choice([-1, 1]) * rng.uniform(6.5, 8.5), -SENSOR_HEIGHT + 2.5),
-                  (0.2, 0.2, 5.0), 0.0, (120, 120, 120), 0.6, -1)
-
-
-def lidar_scan(rng, scene):
-    """HDL-64E-like scan: 64 beams x a full turn, range noise, reflectance by material."""
-    elevation = np.radians(BEAMS)[:, None]
+def beam_directions(rng, sensor):
+    """Unit directions of one turn: every beam at AZIMUTH_STEPS azimuths, the turn's start random."""
+    elevation = np.radians(np.array(sensor.beams))[:, None]
     azimuth = np.linspace(-np.pi, np.pi, AZIMUTH_STEPS, endpoint=False)[None] \
         + rng.uniform(0, 2 * np.pi / AZIMUTH_STEPS)
-    dirs = np.stack(np.broadcast_arrays(np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+    return np.stack(np.broadcast_arrays(np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
                                         np.sin(elevation)), -1).reshape(-1, 3)
+
+
+def return_probability(reflectance, cos_incidence, distance, base):
+    """P(a ray comes back): base (by material) x (1 - exp(-r cos(theta) (R0 / d)^2 / s))."""
+    strength = reflectance * np.abs(cos_incidence) * (SIGNAL_RANGE / np.maximum(distance, 1.0)) ** 2
+    return base * (1 - np.exp(-strength / SIGNAL_SCALE))
+
+
+def lidar_scan(rng, scene, sensor):
+    """One turn of `sensor`: the points (x, y, z, reflectance) of the rays that return, with range
+    noise; with `sensor.dropouts` a ray returns with `return_probability`, intensity falls with the
+    angle of incidence and range noise is the material's."""
+    dirs = beam_directions(rng, sensor)
     _, _, _, _, reflect, _ = scene.arrays()
+    # Per part, and last for the ground (index -1): P(return) at normal incidence and range noise.
+    base = np.array([RETURNS.get(m, DEFAULT_RETURN)[0] for m in scene.material] + [DEFAULT_RETURN[0]])
+    noise = np.array([RETURNS.get(m, DEFAULT_RETURN)[1] for m in scene.material] + [DEFAULT_RETURN[1]])
     hits = []
     for chunk in np.array_split(dirs, 2):
-        t, _, part, _ = scene.cast(np.zeros(3), chunk)
+        t, normal, part, _ = scene.cast(np.zeros(3), chunk)
         keep = (part != -2) & (t < MAX_RANGE)
-        t = t[keep] + rng.normal(0, 0.02, keep.sum())
-        r = np.where(part[keep] >= 0, reflect[np.maximum(part[keep], 0)], 0.25) if len(reflect) \
-            else np.full(keep.sum(), 0.25)
+        r = np.where(part >= 0, reflect[np.maximum(part, 0)], scene.ground_reflectance) if len(reflect) \
+            else np.full(len(t), scene.ground_reflectance)
+        cos_incidence = np.einsum("ij,ij->i", normal, chunk)
+        if sensor.dropouts:
+            keep &= rng.uniform(size=len(t)) < return_probability(r, cos_incidence, t, base[part])
+            sigma = noise[part[keep]]
+            r = r * (0.4 + 0.6 * np.abs(cos_incidence))
+        else:
+            sigma = DEFAULT_RETURN[1]
+        t, r = t[keep] + rng.normal(0, sigma, keep.sum()), r[keep]
         hits.append(np.column_stack([chunk[keep] * t[:, None], np.clip(r + rng.normal(0, 0.03, len(r)), 0, 1)]))
     return np.concatenate(hits).astype(np.float32)
 
@@ -266,32 +257,46 @@ def occlusion_level(visible_fraction):
     return int(np.searchsorted([0.2, 0.5, 0.8], visible_fraction, side="right").__rsub__(3))
 
 
-def make_frame(seed):
-    """One synthetic frame: (points (N, 4), RGB image, list[Object3D])."""
+def camera_label(lidar_box, calib):
+    """(camera box (7,), its 2D box clipped to the image, truncation) of a LiDAR box, or None where
+    less than 2 x 2 pixels of it are in the image: the objects KITTI labels."""
+    box = lidar_to_camera_boxes(lidar_box[None], calib)
+    corners = box3d_corners(box)
+    clipped = box2d_from_corners(corners, calib, IMAGE_SHAPE)[0]
+    if np.any(np.isnan(clipped)) or clipped[2] - clipped[0] < 2 or clipped[3] - clipped[1] < 2:
+        return None
+    uv = calib.rect_to_image(corners[0])
+    full = np.array([*uv.min(0), *uv.max(0)])
+    area = lambda b: max(b[2] - b[0], 0) * max(b[3] - b[1], 0)
+    return box[0], clipped, float(np.clip(1 - area(clipped) / max(area(full), 1e-6), 0, 1))
+
+
+# The scenes `make_frame` can write: each a layout (kitti.streets or kitti.simple_scenes) and its sensor.
+SCENES = {"kitti": (streets.layout, HDL64E), "simple": (simple_scenes.layout, EVEN_64)}
+
+
+def make_frame(seed, scenes="kitti", held_out=False):
+    """One synthetic frame: (points (N, 4), RGB image, list[Object3D], the body shape of each label
+    (None for DontCare)). `held_out`: the test split's frame, built of the held-out body shapes."""
+    layout, sensor = SCENES[scenes]
     rng = np.random.default_rng(seed)
     calib = calibration()
     scene = Scene()
-    objects = sample_objects(rng, scene, int(rng.integers(1, 6)))
-    dont_care = sample_clutter(rng, scene, calib)
-    sample_background(rng, scene)
-    points = lidar_scan(rng, scene)
+    objects, dont_care = layout(rng, scene, calib, IMAGE_SHAPE, held_out)
+    points = lidar_scan(rng, scene, sensor)
     image, visible, total = render(rng, scene, calib, len(objects))
-    labels = []
-    for k, (name, lidar_box) in enumerate(objects):
-        box = lidar_to_camera_boxes(lidar_box[None], calib)
-        corners = box3d_corners(box)
-        clipped = box2d_from_corners(corners, calib, IMAGE_SHAPE)[0]
-        uv = calib.rect_to_image(corners[0])
-        full = np.array([*uv.min(0), *uv.max(0)])
-        if np.any(np.isnan(clipped)) or clipped[2] - clipped[0] < 2 or clipped[3] - clipped[1] < 2:
+    labels, bodies = [], []
+    for k, (name, lidar_box, body) in enumerate(objects):
+        seen = camera_label(lidar_box, calib)
+        if seen is None:
             continue
-        area = lambda b: max(b[2] - b[0], 0) * max(b[3] - b[1], 0)
-        truncation = float(np.clip(1 - area(clipped) / max(area(full), 1e-6), 0, 1))
+        box, clipped, truncation = seen
         fraction = visible[k] / total[k] if total[k] else 0.0
-        x, y, z, h, w, l, ry = box[0]
+        x, y, z, h, w, l, ry = box
         labels.append(Object3D(name, round(truncation, 2), occlusion_level(fraction),
-                               float(observation_angle(box)[0]), tuple(clipped), h, w, l, x, y, z, ry))
-    return points, image, labels + dont_care
+                               float(observation_angle(box[None])[0]), tuple(clipped), h, w, l, x, y, z, ry))
+        bodies.append(body)
+    return points, image, labels + dont_care, bodies + [None] * len(dont_care)
 
 
 def write_split_files(out, ids, seed, test_frames=0):
@@ -309,9 +314,14 @@ def write_split_files(out, ids, seed, test_frames=0):
     write_text_atomic(out / "ImageSets" / "all.txt", "".join(f"{i}\n" for i in ids))
 
 
-def write_frame(training, frame_id, seed):
-    """One frame's four files; every frame has its own seed, so the bytes do not depend on who writes it."""
-    points, image, labels = make_frame(seed * 1_000_003 + int(frame_id))
+def frame_seed(seed, frame_id):
+    """Every frame has its own seed, so its bytes do not depend on who writes it."""
+    return seed * 1_000_003 + int(frame_id)
+
+
+def write_frame(training, frame_id, held_out=False, seed=0, scenes="kitti"):
+    """One frame's four files (`held_out`: a test frame, of the held-out body shapes)."""
+    points, image, labels, _ = make_frame(frame_seed(seed, frame_id), scenes, held_out)
     write_bytes_atomic(training / "velodyne" / f"{frame_id}.bin", points.astype("<f4").tobytes())
     write_png_atomic(training / "image_2" / f"{frame_id}.png", image)
     write_text_atomic(training / "calib" / f"{frame_id}.txt", CALIB_TEXT)
@@ -319,8 +329,9 @@ def write_frame(training, frame_id, seed):
     return frame_id
 
 
-def generate(out, frames, seed=0, progress=False, workers=None, test_frames=0):
-    """Write `frames` frames and the split files (`write_split_files`); over `workers` processes (default: one per
+def generate(out, frames, seed=0, progress=False, workers=None, test_frames=0, scenes="kitti"):
+    """Write `frames` frames of `scenes` and the split files (`write_split_files`; the last `test_frames`
+    frames, the test split, built of the held-out body shapes); over `workers` processes (default: one per
     core this process may use), started fresh (spawn: the caller may hold TensorFlow's or
     OpenCV's threads)."""
     import multiprocessing
@@ -333,7 +344,8 @@ def generate(out, frames, seed=0, progress=False, workers=None, test_frames=0):
     ids = [f"{i:06d}" for i in range(frames)]
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     workers = min(workers or cores, frames)
-    write = partial(write_frame, training, seed=seed)
+    write = partial(write_frame, training, seed=seed, scenes=scenes)
+    held_out = [k >= frames - test_frames for k in range(frames)]
 
     def wait_for(written):
         if progress:
@@ -343,10 +355,10 @@ def generate(out, frames, seed=0, progress=False, workers=None, test_frames=0):
             pass
 
     if workers == 1:
-        wait_for(map(write, ids))
+        wait_for(map(write, ids, held_out))
     else:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            wait_for(pool.map(write, ids, chunksize=4))
+            wait_for(pool.map(write, ids, held_out, chunksize=4))
     write_split_files(out, ids, seed, test_frames)
     return ids
 
@@ -354,19 +366,23 @@ def generate(out, frames, seed=0, progress=False, workers=None, test_frames=0):
 def main(argv=None):
     from .cli import command_parser, count, out_folder, positive_int
     parser = command_parser("python -m kitti.synth",
-                            "Write synthetic KITTI: ray-cast LiDAR and rendered camera images of simple street "
-                            "scenes, with labels, calibration and split files: the last --test-frames frames are "
-                            "the test split, the others are shuffled and halved into train and val.",
+                            "Write synthetic KITTI: ray-cast LiDAR and rendered camera images of street scenes, "
+                            "with labels, calibration and split files: the last --test-frames frames are the test "
+                            "split (built of body shapes train and val never contain), the others are shuffled "
+                            "and halved into train and val.",
                             "python -m kitti.synth --out data/synth --frames 450")
     parser.add_argument("--out", type=out_folder, required=True, help="data root to write (KITTI layout)")
     parser.add_argument("--frames", type=positive_int, default=20, help="number of frames")
     parser.add_argument("--test-frames", type=count, help="frames of the test split (default: a third of --frames)")
     parser.add_argument("--seed", type=int, default=0, help="seed: the same seed writes the same bytes")
+    parser.add_argument("--scenes", choices=sorted(SCENES), default="kitti",
+                        help="kitti: KITTI's variety, test's body shapes held out (default); simple: one template "
+                             "a class (the fusion demo's frames)")
     args = parser.parse_args(argv)
     test_frames = args.frames // 3 if args.test_frames is None else args.test_frames
     if test_frames >= args.frames:
         parser.error(f"--test-frames {test_frames}: must be under --frames {args.frames} (train needs a frame)")
-    generate(args.out, args.frames, args.seed, progress=True, test_frames=test_frames)
+    generate(args.out, args.frames, args.seed, progress=True, test_frames=test_frames, scenes=args.scenes)
     print(f"wrote {args.frames} synthetic frames to {args.out} ({test_frames} of them the test split)")
 
 

@@ -47,7 +47,7 @@ def prepare_demo(cache=CACHE):
     if not (data / "ImageSets" / "all.txt").is_file():
         print(f"demo: writing {FRAMES} synthetic KITTI frames to {data}")
         from kitti import synth
-        synth.generate(data, FRAMES, seed=0, progress=True)
+        synth.generate(data, FRAMES, seed=0, progress=True, scenes="simple")
     if not (voxelnet / "voxelnet.weights.h5").is_file() or not (voxelnet / "done").is_file():
         print("demo: training the demo VoxelNet on the synthetic train split")
         from voxelnet_keras import train
