@@ -147,16 +147,16 @@ def street_furniture(rng, scene, street, footprints):
         if rng.uniform() < 0.5:
             u = rng.uniform(-10, 5)
             while u < 85:
-                v = side * (inner + rng.uniform(0.5, 1.0))
+                v = side * (inner + rng.uniform(1.0, 1.5))
                 if not street.in_cross_street(u, 3):
                     trunk = rng.uniform(2.0, 3.5)
                     _static(scene, street, footprints, u, v, (0.3, 0.3, trunk), 0.0, (90, 70, 50), 0.3, "vegetation")
                     green = (rng.integers(30, 80), rng.integers(70, 130), rng.integers(20, 60))
-                    for _ in range(rng.integers(2, 4)):
-                        size = rng.uniform(1.5, 3.5, 3)
-                        _static(scene, street, None, u + rng.uniform(-0.6, 0.6), v + rng.uniform(-0.6, 0.6), size,
-                                rng.uniform(-0.5, 0.5), green, rng.uniform(0.3, 0.6), "vegetation",
-                                bottom=street.ground_z(u, v) + trunk - 0.3 + rng.uniform(0, 1.0), blocks=False)
+                    for _ in range(rng.integers(2, 4)):        # the crown: a few boxes, over the sidewalk's side
+                        size = rng.uniform(1.5, 3.0, 3)
+                        _static(scene, street, footprints, u + rng.uniform(-0.6, 0.6), v + side * rng.uniform(0, 0.6),
+                                size, rng.uniform(-0.5, 0.5), green, rng.uniform(0.3, 0.6), "vegetation",
+                                bottom=street.ground_z(u, v) + trunk - 0.3 + rng.uniform(0, 1.0))
                 u += rng.uniform(6, 12)
         for u in np.arange(rng.uniform(-5, 10), 90, rng.uniform(20, 35)):
             if not street.in_cross_street(u, 1):
