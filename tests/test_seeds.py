@@ -39,7 +39,28 @@ def test_the_threshold_is_chosen_on_val_and_test_is_scored_at_it(sample_root):
     assert figures["auroc"] == 1.0
     objects = sum(g.type in PAPER for frame in gts for g in frame)
     assert 0 < figures["boxes_per_frame"] <= objects / len(gts)
-    assert figures["per_class"]["Car"] == pytest.approx(100.0)
+    assert figures["per_class"]["Car"] == pytest.approx(100.0) and figures["per_class_r40"]["Car"] == pytest.approx(100.0)
+    assert figures["moderate_r40"] == figures["moderate_3d"] == figures["moderate_3d_r40"] == pytest.approx(100.0)
+    assert figures["interval"] == figures["interval_r40"] == pytest.approx([100.0, 100.0])
+    cars = sum(g.type == "Car" for frame in gts for g in frame)
+    assert figures["test_objects"]["Car"]["all"] == cars >= figures["test_objects"]["Car"]["moderate"] >= 42
+
+
+def test_the_bootstrap_interval_brackets_the_figure_and_widens_with_disagreeing_frames(sample_root):
+    """Half of the frames' objects found exactly, the other half's boxes 40 m off: the moderate AP lies
+    inside its 90% interval over resampled frames, which is tens of points wide; all found: no width."""
+    from kitti.eval import PAPER
+    from kitti.io import KITTI_TYPES, read_labels
+    from tools.seeds import bootstrap_interval, moderate_ap
+    ids = (sample_root / "ImageSets" / "sample.txt").read_text().split()
+    gts = [read_labels(sample_root / "training" / "label_2" / f"{i}.txt", types=KITTI_TYPES) for i in ids] * 8
+    dets = [[dataclasses.replace(g, x=g.x + 40.0 * (n % 2), score=0.9 - 0.01 * k) for k, g in enumerate(frame)
+             if g.type in PAPER] for n, frame in enumerate(gts)]
+    low, high = bootstrap_interval(gts, dets, 40)
+    assert low < moderate_ap(gts, dets, 40) < high and high - low > 10
+    exact = [[dataclasses.replace(d, x=g.x) for d, g in zip(frame, [g for g in gts[n] if g.type in PAPER])]
+             for n, frame in enumerate(dets)]
+    assert bootstrap_interval(gts, exact, 40) == pytest.approx([100.0, 100.0])
 
 
 def test_a_split_without_labels_is_refused_before_any_training(sample_root, tmp_path, capsys):

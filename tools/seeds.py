@@ -6,11 +6,14 @@ python -m tools.seeds --config demo --data-root S --out R --seeds 0 1 2
 Per seed, in R/seed<N>/ (each step skipped where its output is already there, so a rerun resumes):
 train (`voxelnet_keras.train`, itself resumable), predict val and test with every box scored at
 least CANDIDATE_SCORE, pick the threshold on val (the highest on a 0.01 grid that keeps val's
-moderate BEV AP: the boxes it drops cost no AP there), and score test at that threshold: moderate
-BEV AP R11 of the paper protocol (easy / moderate / hard, and the moderate AP of every candidate,
-no threshold), each class's moderate BEV AP, and the AUROC of matched boxes' scores against false
-positives' over the candidates. Prints one row per seed and the mean +- sd (sample) of each
-column; writes R/summary.json.
+moderate BEV AP: the boxes it drops cost no AP there), and score test at that threshold, once:
+the paper's class-agnostic protocol, BEV and 3D, R11 and R40 (easy / moderate / hard BEV R11, and
+the moderate AP of every candidate, no threshold), a 90% bootstrap interval of the moderate BEV AP
+over test frames, the same protocol split by the labels' classes (each class's moderate BEV AP,
+R11 and R40), how many objects of each class test holds (all, and moderate), and the AUROC of matched
+boxes' scores against false positives' over the candidates. Every analysis and choice is made on
+val; test only ever meets a recipe here. Prints one row per seed and the mean +- sd (sample) of
+each column; writes R/summary.json.
 """
 import json
 import subprocess
@@ -21,12 +24,14 @@ import numpy as np
 
 from kitti.cli import command_parser, fail
 from kitti.eval import (PAPER, PAPER_DONTCARE_OVERLAP, average_precision, evaluate_frames, flatten, load_folders,
-                        precision_curves, score_separation)
+                        precision_curves, score_separation, too_hard_for)
 from kitti.io import write_text_atomic
 
 CANDIDATE_SCORE = 0.05          # predicted boxes kept for choosing the threshold and for the AUROC
 THRESHOLD_STEP = 0.01           # the grid the threshold is chosen on
 CLASSES = tuple(PAPER)          # the paper's five classes, each scored at its own IoU
+BOOTSTRAP = 200                 # resamples of the test frames for the interval of the moderate AP
+INTERVAL = 90                   # percent
 
 
 def above(dets, threshold):
@@ -34,10 +39,26 @@ def above(dets, threshold):
     return [[d for d in frame if d.score >= threshold] for frame in dets]
 
 
-def moderate_ap(gts, dets):
-    """Moderate BEV AP (R11) of the paper protocol, class-agnostic."""
+def moderate_ap(gts, dets, points=11):
+    """Moderate BEV AP (R11 or R40) of the paper protocol, class-agnostic."""
     curve, _ = precision_curves(flatten(gts, dets), "All", 1, "bev", "paper", PAPER_DONTCARE_OVERLAP)
-    return float(average_precision(curve, 11))
+    return float(average_precision(curve, points))
+
+
+def bootstrap_interval(gts, dets, points, resamples=BOOTSTRAP, seed=0):
+    """The central INTERVAL% of the moderate AP over test sets drawn from the test frames with replacement."""
+    rng = np.random.default_rng(seed)
+    draws = [rng.integers(0, len(gts), len(gts)) for _ in range(resamples)]
+    values = [moderate_ap([gts[i] for i in d], [dets[i] for i in d], points) for d in draws]
+    return [float(v) for v in np.percentile(values, [(100 - INTERVAL) / 2, (100 + INTERVAL) / 2])]
+
+
+def class_counts(gts):
+    """Objects of each of the paper's classes in the split: all of them, and those moderate admits."""
+    objects = [o for frame in gts for o in frame if o.type in PAPER]
+    moderate = [o for o in objects if not too_hard_for(o.occlusion, o.truncation, o.box2d[3] - o.box2d[1], 1)]
+    return {c: {"all": sum(o.type == c for o in objects), "moderate": sum(o.type == c for o in moderate)}
+            for c in CLASSES}
 
 
 def keeping_threshold(gts, dets):
@@ -61,12 +82,17 @@ def seed_figures(val, test):
     threshold = keeping_threshold(*val)
     gts, dets = test
     kept = above(dets, threshold)
-    scored = evaluate_frames(gts, kept, "paper")["r11"]
-    paper = scored["All"]["bev"]
+    scored = evaluate_frames(gts, kept, "paper")
+    r11, r40 = scored["r11"], scored["r40"]
+    paper = r11["All"]["bev"]
     separation = score_separation(gts, dets)
     return {"threshold": threshold, "val_moderate": moderate_ap(val[0], above(val[1], threshold)),
             "easy": paper[0], "moderate": paper[1], "hard": paper[2], "moderate_candidates": moderate_ap(gts, dets),
-            "per_class": {c: scored[c]["bev"][1] for c in CLASSES},
+            "moderate_r40": r40["All"]["bev"][1], "moderate_3d": r11["All"]["3d"][1],
+            "moderate_3d_r40": r40["All"]["3d"][1],
+            "interval": bootstrap_interval(gts, kept, 11), "interval_r40": bootstrap_interval(gts, kept, 40),
+            "per_class": {c: r11[c]["bev"][1] for c in CLASSES},
+            "per_class_r40": {c: r40[c]["bev"][1] for c in CLASSES}, "test_objects": class_counts(gts),
             "auroc": separation["auroc"], "matched_median_score": separation["matched_median_score"],
             "false_positive_median_score": separation["false_positive_median_score"],
             "boxes_per_frame": sum(map(len, kept)) / max(len(kept), 1)}
@@ -75,7 +101,9 @@ def seed_figures(val, test):
 def summary(rows):
     """Mean and sample sd (n - 1) of every number of the seeds' rows, the per-class ones included."""
     def flat(row):
-        return {**{k: v for k, v in row.items() if k != "per_class"}, **{f"AP {c}": v for c, v in row["per_class"].items()}}
+        return {**{k: v for k, v in row.items() if not k.startswith("per_class")},
+                **{f"AP {c}": v for c, v in row["per_class"].items()},
+                **{f"AP R40 {c}": v for c, v in row.get("per_class_r40", {}).items()}}
     table = [flat(r) for r in rows]
     keys = [k for k in table[0] if all(isinstance(t[k], (int, float)) for t in table)]
     values = {k: np.array([t[k] for t in table], dtype=np.float64) for k in keys}
@@ -164,6 +192,16 @@ def main(argv=None):
     sd_row["per_class"] = {c: stats[f"AP {c}"]["sd"] for c in CLASSES}
     print(format_row("sd", sd_row, number))
     print(f"lowest test moderate: {stats['moderate']['min']:.1f}; summary in {Path(args.out) / 'summary.json'}")
+    print("seed   moderate BEV R11 [90% interval]  R40 [90% interval]   3D R11 / R40   per class R40: "
+          "Car / Van / Truck / Ped / Cyc")
+    for row in rows:
+        print(f"{row['seed']:<6} {row['moderate']:5.1f} [{row['interval'][0]:.1f}, {row['interval'][1]:.1f}]"
+              f"         {row['moderate_r40']:5.1f} [{row['interval_r40'][0]:.1f}, {row['interval_r40'][1]:.1f}]"
+              f"   {row['moderate_3d']:5.1f} / {row['moderate_3d_r40']:5.1f}   "
+              + " / ".join(f"{row['per_class_r40'][c]:.1f}" for c in CLASSES))
+    counts = rows[0]["test_objects"]
+    print("test objects (all / moderate): " + ", ".join(f"{c} {counts[c]['all']} / {counts[c]['moderate']}"
+                                                         for c in CLASSES))
     return 0
 
 
