@@ -27,6 +27,7 @@ from kitti.drawing import draw_bev, draw_image
 from kitti.geometry import crop_box, projected_box2d
 from kitti.cli import PRECISION_AUTO, command_parser, out_folder, positive_float, positive_int, probability, shard, take_shard
 from kitti.io import save_figure_atomic, write_text_atomic
+from kitti.runs import ResultLog, file_stamp
 from tools.demo import CACHE as DEMO_CACHE, prepare_demo
 from voxelnet_keras.config import PRECISIONS, load_config, weights_config
 from voxelnet_keras.predict import STAGES as DETECTOR_STAGES
@@ -339,14 +340,22 @@ def main(argv=None):
         options = FrameOptions(args.score_threshold, args.darken, args.score, args.show_gt)
         if args.low_light_study:
             return low_light_study(fusion, data, ids, out, options) or 0
-        runs = []
-        iterator = ids
-        if len(ids) > 1:
+        runs, todo, log = [], ids, None
+        if args.split:          # a rerun with the same --out and settings does no frame twice
+            log = ResultLog(out, {"command": "fusion", "voxelnet": file_stamp(args.voxelnet_weights),
+                                  "classifier": file_stamp(args.classifier_weights), "config": fusion.config,
+                                  "data_root": str(Path(args.data_root).resolve()), "part": data.part.name,
+                                  "options": dataclasses.asdict(options), "precision": fusion.precision})
+            todo = log.todo(ids)
+        iterator = todo
+        if len(todo) > 1:
             from tqdm import tqdm
-            iterator = tqdm(ids, desc="fusion", unit="frame")
+            iterator = tqdm(todo, desc="fusion", unit="frame")
         for frame in iterator:
             for _ in range(args.repeats):
                 runs.append(fuse_frame(fusion, data, frame, out, options, quiet=len(ids) > 1).timing)
+            if log:
+                log.finished(frame)
         if args.eval and args.split:
             scores = evaluate_split(data, ids, out)
             scores["classifier_accuracy"] = {b: ground_truth_accuracy(fusion, data, ids, boxes=b)
@@ -358,7 +367,7 @@ def main(argv=None):
             print(format_class_recall(scores["class_recall_moderate"]))
             print("classifier accuracy on the labelled objects, cropped by their label boxes {labels:.3f}, by their "
                   "projected 3D boxes {projected:.3f}".format(**scores["classifier_accuracy"]))
-        if args.timing_json:
+        if args.timing_json and runs:
             warm = runs[1:] if len(runs) > 1 else runs
             ms = {s: 1000 * float(np.median([t.get(s, 0) for t in warm])) for s in STAGES}
             ms["total"] = float(sum(ms.values()))

@@ -34,18 +34,16 @@ class Dataset:
 
     def split_file(self, split):
         """ImageSets/<split>.txt of the root, or the standard split shipped here where the root has
-        no ImageSets/ (said in one line on stderr)."""
+        no ImageSets/."""
         own = self.root / "ImageSets" / f"{split}.txt"
         if (self.root / "ImageSets").is_dir() or not (STANDARD_SPLITS / f"{split}.txt").is_file():
             return own
-        shipped = STANDARD_SPLITS / f"{split}.txt"
-        print(f"note: {self.root} has no ImageSets/: split {split!r} is the standard one shipped in {shipped}",
-              file=sys.stderr)
-        return shipped
+        return STANDARD_SPLITS / f"{split}.txt"
 
     def ids(self, split):
         """Frame ids of ImageSets/<split>.txt (`split` a name like 'val' or a path to a list);
-        'trainval' without its own file is train followed by val."""
+        'trainval' without its own file is train followed by val. A standard split shipped here (the
+        root has no ImageSets/) keeps the frames this root holds, said in one line on stderr."""
         path = Path(split)
         if not path.is_file():
             path = self.split_file(split)
@@ -63,6 +61,12 @@ class Dataset:
                     ids.append(check_frame_id(line.strip()))
                 except ValueError as err:
                     raise KittiFormatError(path, str(err), n) from None
+        if path.parent == STANDARD_SPLITS:
+            held = {f.stem for kind, suffix in (("velodyne", ".bin"), ("label_2", ".txt"))
+                    for f in (self.part / kind).glob(f"*{suffix}")}
+            listed, ids = len(ids), [i for i in ids if i in held]
+            print(f"note: {self.root} has no ImageSets/: split {split!r} is the standard one shipped in {path} "
+                  f"({listed:,} frames, {len(ids):,} of them in this root)", file=sys.stderr)
         return ids
 
     def path(self, kind, frame_id, suffix):

@@ -396,15 +396,10 @@ def load_folders(gt_dir, det_dir, split=None):
     if not det_dir.is_dir():
         raise FileNotFoundError(f"detection folder {det_dir} does not exist")
     if split is None:
-        ids = sorted(p.stem for p in gt_dir.glob("*.txt"))
-    else:
-        path = Path(split)
-        if not path.is_file():
-            path = gt_dir.parent.parent / "ImageSets" / f"{split}.txt"
-        if not path.is_file():
-            raise FileNotFoundError(f"split {split!r}: neither a file nor {path}")
-        ids = [line.strip() for line in path.read_text().splitlines() if line.strip()]
-    ids = [check_frame_id(i) for i in ids]
+        ids = [check_frame_id(p.stem) for p in sorted(gt_dir.glob("*.txt"))]
+    else:           # the label folder's root: its ImageSets/, or the standard splits where it has none
+        from .dataset import Dataset
+        ids = Dataset(gt_dir.parent.parent, gt_dir.parent.name).ids(split)
     gts = [read_labels(gt_dir / f"{i}.txt", types=KITTI_TYPES) for i in ids]
     dets = [read_labels(det_dir / f"{i}.txt", need_score=True) if (det_dir / f"{i}.txt").is_file() else []
             for i in ids]

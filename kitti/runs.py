@@ -47,3 +47,46 @@ def prepare_run_dir(out, settings, overwrite, reset, free=()):
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps({**settings, "commit": commit}, indent=2))
     return out
+
+
+def file_stamp(path):
+    """A file's resolved path, size and modification time: what tells a result folder its inputs changed."""
+    path = Path(path).resolve()
+    stat = path.stat()
+    return {"path": str(path), "bytes": stat.st_size, "modified_ns": stat.st_mtime_ns}
+
+
+class ResultLog:
+    """Which frames of a results folder are complete, so a rerun with the same --out does no frame twice:
+    OUT/results.json holds the settings the results were made with, OUT/done.txt the frames finished under
+    them, one a line, appended once each frame's files are written (several --shard processes may append
+    to one folder). Other settings than the stored ones start the log afresh: every frame is redone."""
+
+    def __init__(self, out, settings):
+        self.out = Path(out)
+        self.settings = json.loads(json.dumps(settings))
+        path, done = self.out / "results.json", self.out / "done.txt"
+        same = path.is_file() and json.loads(path.read_text()) == self.settings
+        if same and done.is_file():
+            self.done = {line for line in done.read_text().split("\n") if len(line) == 6 and line.isdigit()}
+        else:
+            if path.is_file():
+                print(f"note: {self.out} holds results made with other settings ({path}); every frame is redone",
+                      file=sys.stderr)
+            self.out.mkdir(parents=True, exist_ok=True)
+            write_text_atomic(path, json.dumps(self.settings, indent=2))
+            write_text_atomic(done, "")
+            self.done = set()
+
+    def todo(self, ids):
+        """The ids not yet finished; says how many were (skipped)."""
+        left = [i for i in ids if i not in self.done]
+        if len(left) < len(ids):
+            print(f"{len(ids) - len(left)} of {len(ids)} frames already complete in {self.out} "
+                  "(same settings): skipped")
+        return left
+
+    def finished(self, frame_id):
+        with open(self.out / "done.txt", "a") as f:
+            f.write(f"{frame_id}\n")
+        self.done.add(frame_id)

@@ -1,5 +1,6 @@
 """The evaluator: hand-worked cases, and the vectorised matcher against a loop-by-loop
 transcription of the devkit's computeStatistics on random frames."""
+import dataclasses
 import json
 
 import numpy as np
@@ -291,3 +292,24 @@ def test_score_separation_is_the_auroc_of_matched_against_false_positives():
     tied = [[car(score=0.5), car(x=12.0, score=0.5)]]
     assert ke.score_separation([[car()]], tied)["auroc"] == 0.5              # a tie counts half
     assert ke.score_separation([[car()]], [[car(score=0.9)]])["auroc"] is None
+
+
+def test_eval_of_a_named_split_on_a_root_without_imagesets_takes_the_shipped_split(unzipped_root, tmp_path, capsys):
+    """`kitti.eval --split val` on a root as KITTI's zips unpack it: the standard val split shipped here,
+    kept to the frames the root holds and said in one line: the same figures as a file listing those four."""
+    from kitti.eval import main
+    dets = tmp_path / "dets"
+    dets.mkdir()
+    labels = unzipped_root / "training" / "label_2"
+    for f in labels.iterdir():
+        rows = [o for o in kitti.read_labels(f) if o.type != "DontCare"]
+        kitti.write_labels(dets / f.name, [dataclasses.replace(o, score=0.9) for o in rows])
+    assert main(["--gt-dir", str(labels), "--det-dir", str(dets), "--split", "val", "--protocol", "paper",
+                 "--json", str(tmp_path / "val.json")]) in (0, None)
+    notes = [line for line in capsys.readouterr().err.splitlines() if "has no ImageSets/" in line]
+    assert len(notes) == 1 and "split 'val' is the standard one" in notes[0] and "4 of them in this root" in notes[0]
+    listed = tmp_path / "val4.txt"
+    listed.write_text("000001\n000002\n000004\n000005\n")
+    main(["--gt-dir", str(labels), "--det-dir", str(dets), "--split", str(listed), "--protocol", "paper",
+          "--json", str(tmp_path / "listed.json")])
+    assert json.loads((tmp_path / "val.json").read_text()) == json.loads((tmp_path / "listed.json").read_text())

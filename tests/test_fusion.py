@@ -54,6 +54,20 @@ def fused(small_run, sample_classifier, sample_root, tmp_path_factory):
     return out
 
 
+def test_rerunning_a_split_on_the_same_out_fuses_no_frame_twice(fused, small_run, sample_classifier, sample_root,
+                                                               tmp_path):
+    out = tmp_path / "again"
+    shutil.copytree(fused, out)
+    before = {f.name: f.stat().st_mtime_ns for f in out.glob("0*")}
+    proc = fusion_cli("--split", "sample", "--data-root", sample_root, "--voxelnet-weights",
+                      small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier, "--out", out,
+                      "--score-threshold", "0.05", "--eval")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "6 of 6 frames already complete" in proc.stdout
+    assert {f.name: f.stat().st_mtime_ns for f in out.glob("0*")} == before
+    assert json.loads((out / "eval.json").read_text())["paper"] == json.loads((fused / "eval.json").read_text())["paper"]
+
+
 def test_split_outputs_parse_and_are_scored(fused):
     for i in range(6):
         frame = f"{i:06d}"

@@ -235,12 +235,15 @@ def test_the_shipped_splits_are_the_standard_ones(sample_root):
 
 
 def test_a_root_without_imagesets_falls_back_to_the_standard_splits(unzipped_root, capsys):
+    """The shipped split keeps the frames the root holds (the sample's 000000-000005: 000000 and 000003 are
+    in train, 000001, 000002, 000004 and 000005 in val, all six in test's ids), and says so in one line."""
     data = kitti.Dataset(unzipped_root)
-    assert len(data.ids("train")) == 3712 and len(data.ids("val")) == 3769
+    assert data.ids("train") == ["000000", "000003"] and data.ids("val") == ["000001", "000002", "000004", "000005"]
     said = capsys.readouterr().err.strip().splitlines()
     assert len(said) == 2 and all("has no ImageSets/" in line for line in said)
+    assert said[0].endswith("(3,712 frames, 2 of them in this root)") and "3,769 frames, 4 of" in said[1]
     test = kitti.Dataset.for_split(unzipped_root, "test")
-    assert test.part.name == "testing" and len(test.ids("test")) == 7518
+    assert test.part.name == "testing" and test.ids("test") == [f"{i:06d}" for i in range(6)]
     assert test.path("velodyne", "000003", ".bin").parent == unzipped_root / "testing" / "velodyne"
     with pytest.raises(ValueError, match="unlabelled testing/ frames"):
         data.ids("test")                      # training/ with KITTI's test ids would read other frames

@@ -298,6 +298,19 @@ def test_predict_writes_kitti_results(small_run, sample_root, tmp_path):
     for f in files:
         for line in f.read_text().splitlines():
             assert len(line.split()) == 16
+    # The same --out again: no frame is redone (the files stay as they were); another threshold redoes all.
+    written = {f.name: f.stat().st_mtime_ns for f in files}
+    (out / "000003.txt").unlink()                      # as if a run had died before writing it ...
+    (out / "done.txt").write_text("".join(f"{i:06d}\n" for i in range(6) if i != 3))
+    again = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
+                "--data-root", str(sample_root), "--split", "sample", "--out", str(out), "--score-threshold", "0.05")
+    assert again.returncode == 0 and "5 of 6 frames already complete" in again.stdout
+    assert {f.name: f.stat().st_mtime_ns for f in sorted(out.glob("*.txt")) if f.stem != "000003"} == \
+        {k: v for k, v in written.items() if k != "000003.txt"} and (out / "000003.txt").is_file()
+    other = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
+                "--data-root", str(sample_root), "--split", "sample", "--out", str(out), "--score-threshold", "0.5")
+    assert other.returncode == 0 and "other settings" in other.stderr and "already complete" not in other.stdout
+    assert all(f.stat().st_mtime_ns > written[f.name] for f in out.glob("0*.txt") if f.name in written)
 
 
 def test_empty_cloud_gives_zero_detections(small_run):
@@ -386,8 +399,8 @@ def test_kill_9_mid_epoch_resumes_from_the_step_checkpoint_with_the_same_weights
 
 def test_predict_on_a_root_without_imagesets_takes_the_standard_test_split(small_run, unzipped_root, tmp_path):
     """KITTI's zips carry no ImageSets/: the shipped standard split is used, said in one line, and
-    `test` reads testing/ (training/ would refuse KITTI's test ids); --shard 0/7518 of the 7,518
-    test frames predicts its first frame alone. (train and val: kitti.Dataset's own test.)"""
+    `test` reads testing/ (training/ would refuse KITTI's test ids); --shard 0/7518 of the six test frames the
+    root holds predicts its first frame alone. (train and val: kitti.Dataset's own test.)"""
     proc = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
                "--data-root", str(unzipped_root), "--split", "test", "--shard", "0/7518", "--out", str(tmp_path / "r"))
     assert proc.returncode == 0, proc.stderr[-2000:]

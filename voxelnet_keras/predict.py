@@ -102,6 +102,7 @@ def main(argv=None):
     p.add_argument("--precision", choices=PRECISIONS, default="auto", help=f"compute precision; {PRECISION_AUTO}")
     args = p.parse_args(argv)
     import kitti
+    from kitti.runs import ResultLog, file_stamp
     from .config import load_config, weights_config
     try:
         config = load_config(args.config or weights_config(args.weights))
@@ -111,7 +112,10 @@ def main(argv=None):
     except (FileNotFoundError, ValueError) as err:
         fail(err)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    log = ResultLog(out, {"command": "voxelnet_keras.predict", "weights": file_stamp(args.weights), "config": config,
+                          "data_root": str(Path(args.data_root).resolve()), "part": data.part.name,
+                          "score_threshold": args.score_threshold, "precision": detector.precision})
+    written, ids = len(ids), log.todo(ids)
     totals = {s: [] for s in STAGES}
     uncapped = []
     try:
@@ -120,6 +124,7 @@ def main(argv=None):
             detections, _ = detector.detect_frame(data, frame_id, args.score_threshold, timing, counts)
             objects = detections.objects()
             kitti.write_labels(out / f"{frame_id}.txt", objects)
+            log.finished(frame_id)
             for s in STAGES:
                 totals[s].append(timing.get(s, 0.0))
             uncapped.append(counts["after_nms"])
@@ -127,12 +132,13 @@ def main(argv=None):
                   f"{config['inference']['max_detections']})")
     except (FileNotFoundError, ValueError) as err:     # a frame's files missing or malformed
         fail(err)
-    print(f"boxes per frame after NMS, before the cap: mean {np.mean(uncapped):.1f}, max {max(uncapped)}")
-    skip = 1 if len(ids) > 1 else 0  # the first frame traces the graph
-    print("median ms per frame (first frame excluded): " + ", ".join(
-        f"{s} {1000 * np.median(v[skip:]):.1f}" for s, v in totals.items()) +
-        f", total {1000 * np.median(np.sum([v[skip:] for v in totals.values()], 0)):.1f}")
-    print(f"wrote {len(ids)} result files to {out} (precision {detector.precision})")
+    if ids:
+        print(f"boxes per frame after NMS, before the cap: mean {np.mean(uncapped):.1f}, max {max(uncapped)}")
+        skip = 1 if len(ids) > 1 else 0  # the first frame traces the graph
+        print("median ms per frame (first frame excluded): " + ", ".join(
+            f"{s} {1000 * np.median(v[skip:]):.1f}" for s, v in totals.items()) +
+            f", total {1000 * np.median(np.sum([v[skip:] for v in totals.values()], 0)):.1f}")
+    print(f"wrote {len(ids)} result files to {out} ({written - len(ids)} already there; precision {detector.precision})")
 
 
 if __name__ == "__main__":
