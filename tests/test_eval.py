@@ -312,4 +312,5 @@ def test_eval_of_a_named_split_on_a_root_without_imagesets_takes_the_shipped_spl
     listed.write_text("000001\n000002\n000004\n000005\n")
     main(["--gt-dir", str(labels), "--det-dir", str(dets), "--split", str(listed), "--protocol", "paper",
           "--json", str(tmp_path / "listed.json")])
-    assert json.loads((tmp_path / "val.json").read_text()) == json.loads((tmp_path / "listed.json").read_text())
+    figures = lambda name: {k: v for k, v in json.loads((tmp_path / name).read_text()).items() if k != "seconds"}
+    assert figures("val.json") == figures("listed.json") and figures("val.json")["frames"] == 4
