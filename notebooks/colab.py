@@ -126,11 +126,26 @@ def local_copy(source, target):
             shutil.copytree(source / "ImageSets", target / "ImageSets", dirs_exist_ok=True)
     else:
         if not (source / "training").is_dir():
-            raise FileNotFoundError(f"{source} holds neither training/ (the KITTI layout) nor data_object_*.zip")
+            raise FileNotFoundError(
+                f"No KITTI at {source}: put KITTI's object zips there (data_object_velodyne.zip, "
+                "data_object_image_2.zip, data_object_calib.zip, data_object_label_2.zip: 41 GB, more than Drive's "
+                "free 15 GB; docs/colab.md says what fits) or their unzipped training/ folder, or set KITTI_ROOT "
+                "to the folder that holds them.")
         print(f"copying {source} to {target} (once per VM)", flush=True)
         shutil.copytree(source, target, dirs_exist_ok=True)
     stamp.touch()
     return target
+
+
+RUNS = {"voxelnet": ("voxelnet.weights.h5", "02_train_voxelnet"), "classifier": ("classifier.pth", "03_train_classifier")}
+
+
+def need_runs(work, *names):
+    """Stop with one sentence where a notebook needs a run (voxelnet, classifier) that is not in `work` yet."""
+    missing = [(name, *RUNS[name]) for name in names if not (Path(work) / name / RUNS[name][0]).is_file()]
+    if missing:
+        raise SystemExit("No trained " + " and no ".join(f"{n} ({Path(work) / n / f})" for n, f, _ in missing)
+                         + ": run notebook " + " and ".join(nb for *_, nb in missing) + " first.")
 
 
 NO_GPU = ("This runtime has no GPU: choose Runtime > Change runtime type > GPU (T4 or better) and run the "

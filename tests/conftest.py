@@ -128,3 +128,26 @@ def unzipped_root(sample_root, tmp_path):
                 if part == "training" or kind != "label_2":
                     (tmp_path / part / kind / f.name).symlink_to(f)
     return tmp_path
+
+
+# Frame ids of KITTI's standard splits (kitti/splits): 000123 is the one the README fuses.
+OFFICIAL_TRAIN_IDS = ("000000", "000003", "000007", "000123")
+OFFICIAL_VAL_IDS = ("000001", "000002", "000004", "000005")
+
+
+@pytest.fixture(scope="session")
+def official_root(tmp_path_factory):
+    """Synthetic frames laid out exactly as KITTI's object zips unpack: training/ (velodyne, image_2, calib,
+    label_2) under ids of the standard train and val splits, testing/ without labels, no ImageSets/."""
+    from kitti import synth
+    root = tmp_path_factory.mktemp("kitti_unzipped")
+    for kind in ("velodyne", "image_2", "calib", "label_2"):
+        (root / "training" / kind).mkdir(parents=True)
+    for k, frame in enumerate(OFFICIAL_TRAIN_IDS + OFFICIAL_VAL_IDS):
+        synth.write_frame(root / "training", frame, seed=11)
+    for kind in ("velodyne", "image_2", "calib"):
+        (root / "testing" / kind).mkdir(parents=True)
+        for frame in ("000000", "000001"):
+            suffix = {"velodyne": ".bin", "image_2": ".png", "calib": ".txt"}[kind]
+            (root / "testing" / kind / f"{frame}{suffix}").write_bytes((root / "training" / kind / f"{frame}{suffix}").read_bytes())
+    return root

@@ -3,6 +3,7 @@ module (no network: pip is a recording script, the repository a local clone), an
 runner that streams a child's output into the cell."""
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -39,8 +40,7 @@ VM = {"torch": "2.9.0+cu126", "tensorflow": "2.19.0", "fastai": None, "opencv-py
 
 
 def setup_cell(repo_url):
-    cell = build_notebooks.SETUP
-    return cell.replace(f'REPO_URL = "{build_notebooks.REPO_URL}"', f'REPO_URL = "{repo_url}"')
+    return build_notebooks.setup_cell(repo_url)
 
 
 def run_cell(source, tmp_path):
@@ -56,11 +56,10 @@ def run_cell(source, tmp_path):
     return proc, (json.loads(pip_log.read_text()) if pip_log.is_file() else None)
 
 
-def test_placeholder_repository_stops_with_one_sentence(tmp_path):
-    proc, pip_args = run_cell(setup_cell(build_notebooks.REPO_URL), tmp_path)
+def test_no_repository_address_stops_with_one_sentence(tmp_path):
+    proc, pip_args = run_cell(setup_cell(""), tmp_path)
     assert proc.returncode == 1 and pip_args is None
-    assert proc.stderr.strip() == ("Set REPO_URL at the top of this cell to your fork of the repository, "
-                                   "then run the cell again.")
+    assert proc.stderr.strip() == build_notebooks.NO_URL
 
 
 def test_set_repository_clones_from_a_local_path_and_installs_only_the_pins_colab_lacks(tmp_path):
@@ -122,7 +121,7 @@ def test_local_copy_happens_once(tmp_path):
     (src / "training" / "calib" / "000001.txt").write_text("y")
     colab.local_copy(src, tmp_path / "local")                     # stamped: not copied again
     assert not (target / "training" / "calib" / "000001.txt").exists()
-    with pytest.raises(FileNotFoundError, match="neither training"):
+    with pytest.raises(FileNotFoundError, match="No KITTI at .*data_object_velodyne.zip"):
         colab.local_copy(tmp_path / "empty", tmp_path / "other")
 
 
@@ -149,3 +148,69 @@ def test_a_training_notebook_without_a_gpu_says_how_to_get_one(capsys):
     assert colab.check_gpu(run_on_cpu=True, gpus=[]) is False          # the user insists: it goes on
     assert colab.check_gpu(gpus=["GPU 0: Tesla T4 (UUID: GPU-1)"]) is True
     assert "GPU: GPU 0: Tesla T4" in capsys.readouterr().out
+
+
+def notebook_code(name):
+    import nbformat
+    return [c.source for c in nbformat.read(REPO / "notebooks" / name, as_version=4).cells if c.cell_type == "code"]
+
+
+@pytest.fixture(scope="module")
+def colab_vm(tmp_path_factory):
+    """A simulated Colab VM shared by the notebooks: one clone of this repository (the set-up cell moves it to
+    main), a Drive folder, the VM's local disk."""
+    return tmp_path_factory.mktemp("colab_vm")
+
+
+def run_notebook(name, vm, kitti_on_drive=None, steps_recorded=False):
+    """The notebook's code cells in order under the simulated Colab, as one process; `steps_recorded`
+    replaces its step runner by a line per step (the demo's first run trains for minutes)."""
+    cells = notebook_code(name)
+    if steps_recorded:
+        cells = cells[:2] + ['sh = lambda *args: print("STEP", *map(str, args))'] + cells[2:]
+    drive = vm / "drive"
+    kitti_root = drive / "kitti"
+    if kitti_on_drive is not None and not kitti_root.exists():
+        shutil.copytree(kitti_on_drive, kitti_root)
+    pip_log, pip = vm / "pip.json", vm / "pip"
+    pip.write_text(f"#!{sys.executable}\nimport json, sys\njson.dump(sys.argv[1:], open({str(pip_log)!r}, 'w'))\n")
+    pip.chmod(0o755)
+    env = dict(os.environ, FAKE_VM=json.dumps(VM), COLAB_CLONE=str(vm / "clone"), COLAB_PIP=str(pip), MOUNT_DRIVE="1",
+               TMPDIR=str(vm), NOTEBOOK_WORK=str(drive / "fusion"), KITTI_ROOT=str(kitti_root),
+               COLAB_LOCAL_KITTI=str(vm / "content" / "kitti"), SMOKE="0")
+    source = FAKE_COLAB + "\nfrom IPython.display import display\n" + "\n".join(cells)
+    return subprocess.run([sys.executable, "-c", source], cwd=vm, env=env, capture_output=True, text=True, timeout=900)
+
+
+@pytest.mark.slow
+def test_colab_without_kitti_the_demo_notebook_reaches_its_demo_and_the_others_say_what_to_put_where(colab_vm):
+    demo = run_notebook("00_demo.ipynb", colab_vm, steps_recorded=True)
+    assert demo.returncode == 0, demo.stderr[-3000:]
+    step = [line for line in demo.stdout.splitlines() if line.startswith("STEP ")]
+    assert len(step) == 1 and step[0].startswith("STEP fusion.py --demo --demo-cache ")
+    assert "--frame 000123" in step[0] and "mounted /content/drive" in demo.stdout
+    for name in ("01_prepare_data.ipynb", "02_train_voxelnet.ipynb", "03_train_classifier.ipynb", "04_fuse.ipynb",
+                 "05_paper_tables.ipynb"):
+        proc = run_notebook(name, colab_vm)
+        last = proc.stderr.strip().splitlines()[-1]
+        assert proc.returncode == 1 and last.startswith(f"No KITTI at {colab_vm / 'drive' / 'kitti'}: put KITTI's"), \
+            (name, proc.stderr[-2000:])
+
+
+@pytest.mark.slow
+def test_colab_with_kitti_on_drive_prepares_it_and_the_training_notebooks_want_a_gpu(official_root, tmp_path):
+    """KITTI's unzipped folder on Drive: notebook 01 copies it to the VM's disk once and crops it; the
+    training notebooks stop with the GPU sentence here (no GPU); fusing and the tables name the notebooks
+    to run first."""
+    prepare = run_notebook("01_prepare_data.ipynb", tmp_path, kitti_on_drive=official_root)
+    assert prepare.returncode == 0, prepare.stderr[-3000:]
+    assert (tmp_path / "content" / "kitti" / ".copied").is_file() and "in the camera's view" in prepare.stdout
+    assert (tmp_path / "drive" / "fusion" / "crops" / "class_counts.png").is_file()
+    for name in ("02_train_voxelnet.ipynb", "03_train_classifier.ipynb"):
+        proc = run_notebook(name, tmp_path, kitti_on_drive=official_root)
+        assert proc.returncode == 1 and proc.stderr.strip().splitlines()[-1] == colab.NO_GPU, proc.stderr[-2000:]
+    for name in ("04_fuse.ipynb", "05_paper_tables.ipynb"):
+        proc = run_notebook(name, tmp_path, kitti_on_drive=official_root)
+        last = proc.stderr.strip().splitlines()[-1]
+        assert proc.returncode == 1 and last.startswith("No trained voxelnet") and \
+            "run notebook 02_train_voxelnet and 03_train_classifier first." in last, proc.stderr[-2000:]

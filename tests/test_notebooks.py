@@ -11,19 +11,40 @@ NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
 SMOKE_ORDER = NOTEBOOKS[1:] + NOTEBOOKS[:1]
 
 
-def test_notebooks_are_built_from_their_source():
+def build_module():
     import importlib.util
     spec = importlib.util.spec_from_file_location("build_notebooks", REPO / "notebooks" / "build_notebooks.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    assert sorted(module.NOTEBOOKS) == [p.name for p in NOTEBOOKS]
+    return module
+
+
+def test_notebooks_are_built_from_their_source():
+    module = build_module()
+    url = module.built_url()
+    cells_of = module.notebooks(url)
+    assert sorted(cells_of) == [p.name for p in NOTEBOOKS]
     for path in NOTEBOOKS:
         cells = [c.source for c in nbformat.read(path, as_version=4).cells]
-        assert cells == module.NOTEBOOKS[path.name], f"{path.name} is stale: run notebooks/build_notebooks.py"
+        assert cells == cells_of[path.name], f"{path.name} is stale: run notebooks/build_notebooks.py"
     readme = (REPO / "README.md").read_text()
-    assert module.readme_badges() in readme, "README's Colab badges are stale: run notebooks/build_notebooks.py"
-    for path in NOTEBOOKS:      # each badge opens its notebook from the repository the set-up cell clones
-        assert f"{module.REPO_URL.removeprefix('https://github.com/')}/blob/main/notebooks/{path.name})" in readme
+    assert module.readme_badges(url) in readme, "README's Colab table is stale: run notebooks/build_notebooks.py"
+
+
+def test_no_placeholder_address_and_badges_only_for_a_known_repository(tmp_path):
+    """Built without an address, nothing links to a repository that is not there; with one (a flag, or a
+    GitHub origin in https or ssh form), every badge opens its notebook from that repository."""
+    module = build_module()
+    for path in [*NOTEBOOKS, REPO / "README.md"]:
+        assert "OWNER" not in path.read_text() and "github.com/" + "x" not in path.read_text()
+    assert module.github_url("git@github.com:someone/fusion.git") == "https://github.com/someone/fusion"
+    assert module.github_url("https://github.com/someone/fusion/") == "https://github.com/someone/fusion"
+    assert module.github_url("/work/main") is None and module.github_url("https://gitlab.com/a/b") is None
+    table = module.readme_badges("https://github.com/someone/fusion")
+    for path in NOTEBOOKS:
+        assert f"colab.research.google.com/github/someone/fusion/blob/main/notebooks/{path.name})" in table
+    assert "colab-badge" not in module.readme_badges("") and "File > Open notebook > GitHub" in module.readme_badges("")
+    assert 'REPO_URL = "https://github.com/someone/fusion"' in module.setup_cell("https://github.com/someone/fusion")
 
 
 @pytest.mark.long
