@@ -3,6 +3,7 @@ module (no network: pip is a recording script, the repository a local clone), an
 runner that streams a child's output into the cell."""
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -165,7 +166,8 @@ def colab_vm(tmp_path_factory):
 def run_notebook(name, vm, kitti_on_drive=None, steps_recorded=False):
     """The notebook's code cells in order under the simulated Colab, as one process; `steps_recorded`
     replaces its step runner by a line per step (the demo's first run trains for minutes)."""
-    cells = notebook_code(name)
+    cells = notebook_code(name)      # the user fills in the form field: here, this repository as a local path
+    cells[0] = re.sub(r'^REPO_URL = "[^"]*"', f'REPO_URL = "{REPO}"', cells[0], flags=re.M)
     if steps_recorded:
         cells = cells[:2] + ['sh = lambda *args: print("STEP", *map(str, args))'] + cells[2:]
     drive = vm / "drive"

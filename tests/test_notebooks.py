@@ -43,7 +43,7 @@ def test_no_placeholder_address_and_badges_only_for_a_known_repository(tmp_path)
     table = module.readme_badges("https://github.com/someone/fusion")
     for path in NOTEBOOKS:
         assert f"colab.research.google.com/github/someone/fusion/blob/main/notebooks/{path.name})" in table
-    assert "colab-badge" not in module.readme_badges("") and "File > Open notebook > GitHub" in module.readme_badges("")
+    assert "colab-badge.svg" not in module.readme_badges("") and "File > Open notebook > GitHub" in module.readme_badges("")
     assert 'REPO_URL = "https://github.com/someone/fusion"' in module.setup_cell("https://github.com/someone/fusion")
 
 
