@@ -5,23 +5,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .config_keys import KEYS, added_after
+
 CONFIG_DIR = Path(__file__).parent / "configs"
 ROOT_CONFIG = CONFIG_DIR / "paper.json"      # every config is paper.json with some values changed
 VERSION = 6                                  # paper.json's "version": raise it when a key is added or changes meaning
 # The keys a run config of each older version lacks, with the value the code of that version used
-# without them, so an old run infers as it trained. Version 1: no "version" key (before 2026-12-18).
-ADDED_AFTER = {1: {"description": "", "voxel_offsets": ["mean"], "middle": "sparse",
-                   "targets": {"min_points_in_box": 0, "inside_box_never_negative": False},
-                   "loss": {"classification": "eq_1_8", "focal_alpha": 0.25, "focal_gamma": 2.0},
-                   "augment": {"flip_probability": 0.0},
-                   "train": {"optimizer": "sgd", "weight_decay": 0.0, "batchnorm_frozen_after_epoch": None,
-                             "precision": "fp32"},
-                   "inference": {"merge_iou": None, "batchnorm": "frame"}},
-               2: {"train": {"ema_decay": None}},
-               3: {"anchor": {"extra_sizes": []}},
-               4: {"targets": {"iou": "rotated"}},
-               5: {"augment": {"paste": {"Car": 0, "Van": 0, "Truck": 0, "Pedestrian": 0, "Cyclist": 0},
-                               "paste_min_points": 5}}}
+# without them, so an old run infers as it trained (config_keys.KEYS' `added` and `before`).
+ADDED_AFTER = added_after()
 
 
 def _kind(value):
@@ -106,18 +97,9 @@ def upgrade(config, where):
     return config
 
 
-# (low, high) of the values that have a range; None: unbounded on that side
-RANGES = {("train", "epochs"): (1, None), ("train", "batch_size"): (1, None), ("train", "learning_rate"): (0, None),
-          ("train", "learning_rate_after_drop"): (0, None), ("train", "lr_drop_epoch"): (0, None),
-          ("train", "clipnorm"): (0, None), ("train", "weight_decay"): (0, None), ("train", "momentum"): (0, 1),
-          ("inference", "score_threshold"): (0, 1), ("inference", "nms_iou"): (0, 1), ("inference", "merge_iou"): (0, 1),
-          ("inference", "max_detections"): (1, None), ("inference", "pre_nms_top_k"): (1, None),
-          ("targets", "positive_iou"): (0, 1), ("targets", "negative_iou"): (0, 1), ("max_points_per_voxel",): (1, None),
-          ("loss", "focal_alpha"): (0, 1), ("loss", "focal_gamma"): (0, None), ("augment", "flip_probability"): (0, 1),
-          ("train", "ema_decay"): (0, 1), ("augment", "paste_min_points"): (1, None)}
-CHOICES = {("loss", "classification"): ("eq_1_8", "focal"), ("train", "optimizer"): ("sgd", "adam", "adamw"),
-           ("inference", "batchnorm"): ("frame", "moving"), ("middle",): ("dense", "sparse"),
-           ("targets", "iou"): ("rotated", "nearest_axis")}
+# (low, high) of the values that have a range (None: unbounded on that side), and the values with choices
+RANGES = {key.keys: key.range for key in KEYS if key.range}
+CHOICES = {key.keys: key.choices for key in KEYS if key.choices}
 
 
 def check_ranges(config, where):
