@@ -129,12 +129,24 @@ class Fusion:
             raise UserError(str(err)) from None
 
     def run(self, data, frame_id, score_threshold=None, gamma=1.0):
-        """One frame through both networks: the detector's boxes, projected once, and a class for
-        each one the image shows large enough."""
-        timing = {}
-        detections, points = self.detector.detect_frame(data, frame_id, score_threshold, timing)
+        """One frame of a kitti.Dataset, read and fused (`fuse`)."""
+        from kitti.io import finite_points
         t = time.perf_counter()
-        image = darken(data.image(frame_id), gamma)
+        points, image = finite_points(data.velodyne(frame_id), f"frame {frame_id}"), data.image(frame_id)
+        calib = data.calib(frame_id)
+        return self.fuse(points, image, calib, score_threshold, gamma, {"load": time.perf_counter() - t})
+
+    def fuse(self, points, image, calib, score_threshold=None, gamma=1.0, timing=None):
+        """A Velodyne cloud (N, 4), its RGB image and kitti.Calibration, in memory, through both networks:
+        the detector's boxes in the camera's view, projected once, and a class for each one the image
+        (darkened by `gamma`) shows large enough."""
+        timing = {"load": 0.0} if timing is None else timing
+        t = time.perf_counter()
+        points = points[kitti.fov_mask(points, calib, image.shape)]
+        timing["fov"] = time.perf_counter() - t
+        detections = self.detector.detect_points(points, calib, image.shape[:2], score_threshold, timing)
+        t = time.perf_counter()
+        image = darken(image, gamma)
         crops, where = crops_to_classify(detections, image)
         timing["project"] = time.perf_counter() - t
         t = time.perf_counter()

@@ -17,14 +17,46 @@ def test_the_readme_is_short_and_shows_the_demo():
         assert section in README, section
 
 
-def test_every_link_into_docs_resolves():
-    links = re.findall(r"\]\(((?:\.\./)?docs/[^)#]+)", README)
-    assert len(set(links)) >= 3
-    for link in links:
-        assert (REPO / link).is_file(), link
-    for doc in (REPO / "docs").glob("*.md"):
-        for link in re.findall(r"\]\(([^)#:]+\.md)", doc.read_text()):
-            assert (doc.parent / link).resolve().is_file(), f"{doc.name}: {link}"
+DOCS = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+QUOTED_SECTION = re.compile(r"(?:[Ss]ee|[Ii]n|[Uu]nder|[Ss]ection|SPEC) \"([A-Z][^\"]{2,80})\"")
+
+
+def slug(heading):
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def headings(path):
+    return [line.lstrip("#").strip() for line in path.read_text().splitlines() if line.startswith("#")]
+
+
+def test_every_relative_link_and_quoted_section_resolves():
+    """Every relative link of the README and docs/ (docs/dev/ included) names a file that is there, and
+    its #anchor a heading of it; every section named in quotes ('see "X"') is a heading somewhere."""
+    everywhere = {h for doc in DOCS for h in headings(doc)}
+    links = 0
+    for doc in DOCS:
+        text = doc.read_text()
+        for target in LINK.findall(text):
+            if re.match(r"[a-z]+:", target):
+                continue
+            path, _, anchor = target.partition("#")
+            resolved = (doc.parent / path).resolve() if path else doc
+            assert resolved.exists(), f"{doc.relative_to(REPO)}: link {target}"
+            if anchor and resolved.suffix == ".md":
+                assert anchor in {slug(h) for h in headings(resolved)}, f"{doc.relative_to(REPO)}: anchor {target}"
+            links += 1
+        for name in QUOTED_SECTION.findall(text):
+            assert name in everywhere, f"{doc.relative_to(REPO)}: section \"{name}\" is no heading"
+    assert links > 30
+
+
+def test_the_experiment_log_is_linked_from_the_readme_once_and_the_card_is_short():
+    assert len(re.findall(r"\]\(docs/dev/experiments\.md[)#]", README)) == 1
+    card = README.split("\n## Results card\n", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in card.splitlines() if line.startswith("| ") and not line.startswith("| what ")]
+    assert 1 <= len(rows) <= 8
 
 
 def test_no_tracker_numbers_anywhere():

@@ -1,5 +1,6 @@
 """fusion.py end to end on the real sample frames, projection, and every bad input."""
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -305,3 +306,25 @@ def test_low_light_darkens_the_camera_and_leaves_the_lidar_boxes_alone(weights, 
     assert study["lidar_detections_unchanged"] is True
     assert len({r["lidar_ap_moderate"] for r in study["rows"]}) == 1
     assert (tmp_path / "dark" / "low_light.png").is_file() and (tmp_path / "dark" / "darken_6" / "000004.json").is_file()
+
+
+def test_the_readmes_from_python_section_runs_and_fuses_as_the_command_does(small_run, sample_classifier, sample_root,
+                                                                           tmp_path):
+    """The README's snippet, read from the README, with this test's runs and frame 000001 of the samples:
+    both models loaded once, a cloud, image and calibration fused in memory, the same boxes as
+    `Fusion.run` on the data root."""
+    readme = (REPO / "README.md").read_text()
+    snippet = readme.split("\n## From Python\n", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "voxelnet").symlink_to(small_run)
+    (tmp_path / "runs" / "classifier").symlink_to(sample_classifier)
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "kitti").symlink_to(sample_root)
+    check = ('\nsame = fusion.run(kitti.Dataset("data/kitti"), "000001")\n'
+             'assert [r["lidar_box"] for r in same.records()] == [r["lidar_box"] for r in fused.records()]\n'
+             'print("SAME", len(fused.records()))\n')
+    proc = subprocess.run([sys.executable, "-c", snippet.replace("000123", "000001") + check], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "PYTHONPATH": str(REPO), "TF_CPP_MIN_LOG_LEVEL": "2"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip().splitlines()[-1].startswith("SAME ")

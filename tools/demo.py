@@ -17,11 +17,11 @@ FRAMES = 130
 DEMO_VERSION = 9             # raise it when the demo's models or recipe change: older caches are retrained
 # 24 epochs of the 65 training frames without augmentation (1,560 Adam steps; 10 min 32 s alone on a
 # 2-core AMX Xeon, 2026-12-16): the demo's first run should stay within 15 minutes on a 2-core CPU (30 epochs
-# took 15 min 1 s and 16 min 12 s on two days: docs/experiments.md), and the model fits the frames it shows (000123 is one
+# took 15 min 1 s and 16 min 12 s on two days: docs/dev/experiments.md), and the model fits the frames it shows (000123 is one
 # of them: 6 boxes, its 5 moderate objects found); the demo config's own 45 augmented epochs are for larger
-# synthetic sets (docs/experiments.md). `demo_fit` is the demo config with each frame's BatchNorm statistics (fitting
+# synthetic sets (docs/dev/experiments.md). `demo_fit` is the demo config with each frame's BatchNorm statistics (fitting
 # few frames, they served the demo frame better than frozen BatchNorm epochs: 1 of its 6 objects found
-# instead of 3; docs/experiments.md) and the narrower RPN the demo config had until 2026-12-16
+# instead of 3; docs/dev/experiments.md) and the narrower RPN the demo config had until 2026-12-16
 # (the demo's first run must stay within 15 minutes).
 VOXELNET_ARGS = ["--config", "demo_fit", "--split", "train", "--seed", "0", "--epochs", "24", "--no-augment"]
 CLASSIFIER_ARGS = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs", "6", "--stage1-lr", "3e-3",

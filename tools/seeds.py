@@ -66,7 +66,7 @@ def keeping_threshold(gts, dets):
     every candidate. Raising the threshold cuts the curve's far end, so the AP falls in R11 steps; it
     rises only a little first, where a dropped low-scored box had taken an object from a better-scored
     one (the devkit gives each object the candidate that overlaps it most). So the grid is bisected:
-    a scan of every step found the same threshold (docs/experiments.md, 2026-12-22)."""
+    a scan of every step found the same threshold (docs/dev/experiments.md, 2026-12-22)."""
     grid = np.round(np.arange(CANDIDATE_SCORE, 1.0, THRESHOLD_STEP), 6)
     full = moderate_ap(gts, dets)
     low, high = 0, len(grid)                 # grid[low] keeps the AP; grid[high] (past the end) may not

@@ -161,7 +161,7 @@ def tf_dataset(source, ids, batch_size, epoch=0, order=None):
     padding = {k: tf.constant(-1 if k == "labels" else 0, d) for k, (_, d) in SIGNATURE.items()}
     # No autotuning: nothing here is tunable (one generator, a fixed prefetch), and its model
     # thread, which sleeps 10 ms, 20 ms, ... up to 60 s between rounds, holds up the iterator's
-    # teardown until it wakes: every epoch ran to the next of 20.5 / 41 / 82 / 142 s (docs/experiments.md).
+    # teardown until it wakes: every epoch ran to the next of 20.5 / 41 / 82 / 142 s (docs/dev/experiments.md).
     options = tf.data.Options()
     options.autotune.enabled = False
     return ds.padded_batch(batch_size, padding_values=padding).prefetch(2).with_options(options)
