@@ -35,9 +35,10 @@ def page_faults(mode):
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc: Linux")
 def test_a_steps_freed_tensors_are_reused_without_page_faults():
     """By default glibc gives the freed top of its heap back to the kernel once it passes 128 KiB, so
-    every step faults its 1,600 pages of 4 KiB in again (32,000 in 20 steps); kept, the steps reuse
-    the same memory and fault almost never."""
+    every step faults most of its 1,600 pages of 4 KiB in again (20 steps: 32,000 faults on one kernel,
+    19,520 on Linux 6.18 with glibc 2.36, where not every step's free reaches the trim); kept, the steps
+    reuse the same memory and fault almost never (0 there)."""
     pages = 20 * 100 * (64 << 10) // 4096
     default, kept = page_faults("default"), page_faults("keep")
-    assert default >= 0.9 * pages, default
+    assert default >= 0.5 * pages, default
     assert kept < 0.02 * pages, kept
