@@ -341,7 +341,7 @@ def main(argv=None):
         try:
             data = kitti.Dataset.for_split(args.data_root, args.split)
         except FileNotFoundError as err:
-            raise UserError(f"{err}; get KITTI's object data into it, or run `python fusion.py --demo --frame 000123`")
+            raise UserError(f"{err}; get KITTI's object data into it, or run `python fusion.py --demo --frame 000123`") from None
         ids = data.ids(args.split) if args.split else [args.frame]
         ids = take_shard(ids, args.shard) if args.shard else ids
         if ids:             # a missing or malformed frame is reported before the models load

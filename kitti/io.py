@@ -204,5 +204,5 @@ def finite_points(points, where):
     """The points of a cloud whose every value is finite; the others dropped with a warning naming `where`."""
     ok = np.isfinite(points).all(1)
     if not ok.all():
-        warnings.warn(f"{where}: dropped {int((~ok).sum())} points with NaN or infinite values")
+        warnings.warn(f"{where}: dropped {int((~ok).sum())} points with NaN or infinite values", stacklevel=2)
     return points[ok]

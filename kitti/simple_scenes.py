@@ -5,8 +5,6 @@ camera's view, facing one of four axes plus N(0, 0.3 rad), one reflectance for a
 buildings along both sides, thin poles, one or two far unlabelled cars (DontCare). The fusion demo
 trains on these (its figures were measured on them); `kitti.streets` makes the default scenes.
 """
-from collections import defaultdict
-
 import numpy as np
 
 from .bodies import add_parts
@@ -57,7 +55,7 @@ def sample_objects(rng, scene, n_extra):
                 "shirt": rng.integers(20, 250, 3), "trousers": rng.integers(10, 120, 3)}
         reflectance = rng.uniform(0.1, 0.9)
         add_parts(scene, x, y, -SENSOR_HEIGHT, size, yaw, parts, {**FIXED_COLOURS, **base},
-                  defaultdict(lambda: reflectance), len(objects) - 1)
+                  {material: reflectance for _, material in parts}, len(objects) - 1)
     return [(name, np.array([x, y, -SENSOR_HEIGHT + size[2] / 2, *size, yaw]), "template")
             for x, y, _, name, size, yaw in objects]
 

@@ -243,7 +243,7 @@ def traffic(objects, street):
     for _ in range(rng.poisson(2.0)):
         name = objects.draw(TRAFFIC_MIX)
         body = objects.body(name)
-        length, width = body[1][0], body[1][1]
+        width = body[1][1]
         right, left = -street.kerb[-1] + width / 2 + 0.3, street.kerb[1] - width / 2 - 0.3
         if right >= left:
             continue

@@ -78,8 +78,12 @@ class Scene:
         self.ground, self.ground_reflectance = tuple(ground), ground_reflectance
 
     def add(self, centre, size, yaw, colour, reflectance, owner, material):
-        self.centre.append(centre); self.half.append(np.asarray(size) / 2); self.yaw.append(yaw)
-        self.colour.append(colour); self.reflect.append(reflectance); self.owner.append(owner)
+        self.centre.append(centre)
+        self.half.append(np.asarray(size) / 2)
+        self.yaw.append(yaw)
+        self.colour.append(colour)
+        self.reflect.append(reflectance)
+        self.owner.append(owner)
         self.material.append(material)
 
     def ground_z(self, x, y):
@@ -170,7 +174,8 @@ class Scene:
             count = np.maximum(stop - start, 0)
             part = np.repeat(np.arange(len(centre)), count)
             within = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
-            rays.append(order[np.repeat(start, count) + within]); parts.append(part)
+            rays.append(order[np.repeat(start, count) + within])
+            parts.append(part)
         ray, part = np.concatenate(rays), np.concatenate(parts)
         keep = (ray_el[ray] >= el.min(1)[part] - margin) & (ray_el[ray] <= el.max(1)[part] + margin) | inside[part]
         ray, part = ray[keep], part[keep]

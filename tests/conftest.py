@@ -143,7 +143,7 @@ def official_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("kitti_unzipped")
     for kind in ("velodyne", "image_2", "calib", "label_2"):
         (root / "training" / kind).mkdir(parents=True)
-    for k, frame in enumerate(OFFICIAL_TRAIN_IDS + OFFICIAL_VAL_IDS):
+    for frame in OFFICIAL_TRAIN_IDS + OFFICIAL_VAL_IDS:
         synth.write_frame(root / "training", frame, seed=11)
     for kind in ("velodyne", "image_2", "calib"):
         (root / "testing" / kind).mkdir(parents=True)

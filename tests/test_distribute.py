@@ -92,7 +92,7 @@ def test_multiworker_two_processes_agree_and_equal_one_device(sample_root, two_f
                                                                           "--strategy", "multiworker")],
                                       cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
     outputs = [p.communicate(timeout=600) for p in procs]
-    for p, (out, err) in zip(procs, outputs):
+    for p, (_, err) in zip(procs, outputs):
         assert p.returncode == 0, err[-2000:]
     checksums = [next(line for line in out.splitlines() if line.startswith("weights checksum")) for out, _ in outputs]
     assert checksums[0] == checksums[1]                                  # both workers hold the same weights
