@@ -137,11 +137,13 @@ def measure_seed(args, seed):
         "--out", folder, "--seed", seed)
     labels = Path(args.data_root) / "training" / "label_2"
     loaded = {}
+    inference = [] if args.inference_config is None else ["--config", args.inference_config]
+    tag = "" if args.inference_config is None else "_" + Path(args.inference_config).stem
     for split in (args.val_split, args.test_split):
-        predicted = folder / f"candidates_{split}"
+        predicted = folder / f"candidates_{split}{tag}"
         if not (predicted / "done").is_file():
-            run("voxelnet_keras.predict", "--weights", weights, "--data-root", args.data_root, "--split", split,
-                "--out", predicted, "--score-threshold", CANDIDATE_SCORE)
+            run("voxelnet_keras.predict", "--weights", weights, *inference, "--data-root", args.data_root,
+                "--split", split, "--out", predicted, "--score-threshold", CANDIDATE_SCORE)
             (predicted / "done").touch()
         _, gts, dets = load_folders(labels, predicted, split)
         loaded[split] = (gts, dets)
@@ -169,6 +171,8 @@ def main(argv=None):
     p.add_argument("--train-split", default="train")
     p.add_argument("--val-split", default="val", help="the split thresholds are chosen on")
     p.add_argument("--test-split", default="test", help="the split every figure comes from")
+    p.add_argument("--inference-config", help="predict with this config's inference settings (box voting, "
+                   "BatchNorm) on --config's trained weights: a recipe that differs from --config in inference only")
     p.add_argument("--val-every", type=int, default=5, help="validate during training after every N-th epoch")
     p.add_argument("--val-frames", type=int, default=30, help="frames of those validations (the last: all)")
     args = p.parse_args(argv)
@@ -177,8 +181,10 @@ def main(argv=None):
         rows = [measure_seed(args, seed) for seed in args.seeds]
     except (FileNotFoundError, ValueError) as err:
         fail(err)
-    result = {"config": args.config, "data_root": str(args.data_root), "seeds": rows, "summary": summary(rows)}
-    write_text_atomic(Path(args.out) / "summary.json", json.dumps(result, indent=2))
+    result = {"config": args.config, "inference_config": args.inference_config, "data_root": str(args.data_root),
+              "seeds": rows, "summary": summary(rows)}
+    name = "summary.json" if args.inference_config is None else f"summary_{Path(args.inference_config).stem}.json"
+    write_text_atomic(Path(args.out) / name, json.dumps(result, indent=2))
     print("seed   threshold val mod  test easy / moderate / hard (all candidates)   Car    Van  Truck    Ped    Cyc"
           "   AUROC boxes")
     number = lambda v, digits: "-" if v is None else f"{v:.{digits}f}"
@@ -191,7 +197,7 @@ def main(argv=None):
     sd_row = {k: stats[k]["sd"] for k in stats if not k.startswith("AP ")}
     sd_row["per_class"] = {c: stats[f"AP {c}"]["sd"] for c in CLASSES}
     print(format_row("sd", sd_row, number))
-    print(f"lowest test moderate: {stats['moderate']['min']:.1f}; summary in {Path(args.out) / 'summary.json'}")
+    print(f"lowest test moderate: {stats['moderate']['min']:.1f}; summary in {Path(args.out) / name}")
     print("seed   moderate BEV R11 [90% interval]  R40 [90% interval]   3D R11 / R40   per class R40: "
           "Car / Van / Truck / Ped / Cyc")
     for row in rows:
