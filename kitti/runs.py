@@ -58,14 +58,14 @@ def file_stamp(path):
 
 class ResultLog:
     """Which frames of a results folder are complete, so a rerun with the same --out does no frame twice:
-    OUT/results.json holds the settings the results were made with, OUT/done.txt the frames finished under
+    OUT/results.json holds the settings the results were made with, OUT/done.log the frames finished under
     them, one a line, appended once each frame's files are written (several --shard processes may append
     to one folder). Other settings than the stored ones start the log afresh: every frame is redone."""
 
     def __init__(self, out, settings):
         self.out = Path(out)
         self.settings = json.loads(json.dumps(settings))
-        path, done = self.out / "results.json", self.out / "done.txt"
+        path, done = self.out / "results.json", self.out / "done.log"
         same = path.is_file() and json.loads(path.read_text()) == self.settings
         if same and done.is_file():
             self.done = {line for line in done.read_text().split("\n") if len(line) == 6 and line.isdigit()}
@@ -87,6 +87,6 @@ class ResultLog:
         return left
 
     def finished(self, frame_id):
-        with open(self.out / "done.txt", "a") as f:
+        with open(self.out / "done.log", "a") as f:
             f.write(f"{frame_id}\n")
         self.done.add(frame_id)

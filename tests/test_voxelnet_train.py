@@ -301,7 +301,7 @@ def test_predict_writes_kitti_results(small_run, sample_root, tmp_path):
     # The same --out again: no frame is redone (the files stay as they were); another threshold redoes all.
     written = {f.name: f.stat().st_mtime_ns for f in files}
     (out / "000003.txt").unlink()                      # as if a run had died before writing it ...
-    (out / "done.txt").write_text("".join(f"{i:06d}\n" for i in range(6) if i != 3))
+    (out / "done.log").write_text("".join(f"{i:06d}\n" for i in range(6) if i != 3))
     again = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
                 "--data-root", str(sample_root), "--split", "sample", "--out", str(out), "--score-threshold", "0.05")
     assert again.returncode == 0 and "5 of 6 frames already complete" in again.stdout
@@ -404,7 +404,7 @@ def test_predict_on_a_root_without_imagesets_takes_the_standard_test_split(small
     proc = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
                "--data-root", str(unzipped_root), "--split", "test", "--shard", "0/7518", "--out", str(tmp_path / "r"))
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert [p.name for p in (tmp_path / "r").iterdir()] == ["000000.txt"]
+    assert [p.name for p in (tmp_path / "r").glob("*.txt")] == ["000000.txt"]
     notes = [line for line in proc.stderr.splitlines() if "has no ImageSets/" in line]
     assert len(notes) == 1 and "split 'test' is the standard one" in notes[0]
 
