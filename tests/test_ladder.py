@@ -8,7 +8,9 @@ LADDER = sorted((CONFIG_DIR / "ladder").glob("*.json"))
 
 
 def without_names(config):
-    return {k: v for k, v in config.items() if k not in ("name", "description")}
+    """A config without its name, description and default score threshold (each rung's comes from val)."""
+    config = {k: v for k, v in config.items() if k not in ("name", "description")}
+    return {**config, "inference": {k: v for k, v in config["inference"].items() if k != "score_threshold"}}
 
 
 def test_each_rung_names_the_one_below_and_the_top_is_demo():

@@ -51,6 +51,22 @@ def frame_counts(labels, detections, calib, config):
             "false": false, "boxes": len(dets)}
 
 
+def write_sheet(out, ids, path, height=188):
+    """Each frame's two pictures in one row, scaled to `height`, the rows stacked: one JPEG."""
+    import cv2
+    from kitti.io import write_bytes_atomic
+    rows = []
+    for frame in ids:
+        image, bev = (cv2.imread(str(out / f"{frame}{suffix}.png")) for suffix in ("", "_bev"))
+        scaled = [cv2.resize(p, (round(p.shape[1] * height / p.shape[0]), height), interpolation=cv2.INTER_AREA)
+                  for p in (image, bev)]
+        cv2.putText(scaled[0], frame, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+        rows.append(np.hstack(scaled))
+    width = max(r.shape[1] for r in rows)
+    sheet = np.vstack([np.pad(r, ((0, 4), (0, width - r.shape[1]), (0, 0))) for r in rows])
+    write_bytes_atomic(path, cv2.imencode(".jpg", sheet, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes())
+
+
 def main(argv=None):
     from kitti.cli import command_parser, fail, out_folder, probability
     p = command_parser("python -m tools.real_frames",
@@ -64,6 +80,7 @@ def main(argv=None):
     p.add_argument("--split", required=True, help="ImageSets name or a file of frame ids")
     p.add_argument("--threshold", type=probability, required=True, help="the score threshold val chose")
     p.add_argument("--out", type=out_folder, required=True, help="folder for the pictures and real_frames.json")
+    p.add_argument("--sheet", help="also one JPEG of every frame at half size, image beside bird's-eye view (for docs)")
     args = p.parse_args(argv)
     import kitti
     from kitti.drawing import draw_bev, draw_image
@@ -89,6 +106,8 @@ def main(argv=None):
                                                           detections.in_image)]
         draw_image(image, records, calib, out / f"{frame}.png", labels)
         draw_bev(points, records, config, out / f"{frame}_bev.png", calib, image.shape, labels)
+    if args.sheet:
+        write_sheet(out, ids, args.sheet)
     total = {k: sum(r[k] for r in rows.values()) for k in next(iter(rows.values()))}
     write_text_atomic(out / "real_frames.json", json.dumps({"weights": str(args.weights), "threshold": args.threshold,
                                                             "frames": rows, "total": total}, indent=2))
