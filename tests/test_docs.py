@@ -69,10 +69,10 @@ def test_docs_config_md_is_generated_from_the_key_table_and_covers_every_key():
     """Every value of every built-in config has its row (a new key without one fails here), and
     docs/config.md is the table as the code writes it."""
     import json
-    from voxelnet_keras import config_keys
+    from voxelnet_keras import config_doc, config_keys
     from voxelnet_keras.config import CONFIG_DIR, load_config
     for path in CONFIG_DIR.glob("*.json"):
         for key in [*config_keys.leaves(load_config(path.stem)), *config_keys.leaves(json.loads(path.read_text()))]:
             assert config_keys.row_of(key) is not None, f"{path.name}: {key} has no row in config_keys.KEYS"
-    assert (REPO / "docs" / "config.md").read_text() == config_keys.markdown(), \
-        "docs/config.md is stale: python -m voxelnet_keras.config_keys"
+    assert (REPO / "docs" / "config.md").read_text() == config_doc.markdown(), \
+        "docs/config.md is stale: python -m voxelnet_keras.config_doc"

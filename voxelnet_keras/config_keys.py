@@ -1,14 +1,9 @@
 """Every VoxelNet config key once: what it means, its range or choices, the config version it came in and
 what runs of older versions meant by it. Defaults are paper.json's values; config.py's checks, the
-upgrade of old run configs and docs/config.md (`python -m voxelnet_keras.config_keys`) all read this table.
+upgrade of old run configs and docs/config.md (`python -m voxelnet_keras.config_doc`) all read this table.
 """
-import json
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
-CONFIG_DIR = Path(__file__).parent / "configs"
-DOC = Path(__file__).resolve().parents[1] / "docs" / "config.md"
 NOT_GIVEN = object()
 
 
@@ -133,56 +128,3 @@ def leaves(config, prefix=""):
 def row_of(path):
     """The table's row covering a dotted path (its own, or its section's), or None."""
     return next((k for k in KEYS if path == k.path or path.startswith(k.path + ".")), None)
-
-
-def markdown():
-    """docs/config.md: every key with its type, range or choices, the `paper` default and each built-in
-    config's value where it differs."""
-    from .config import load_config
-    names = sorted(p.stem for p in CONFIG_DIR.glob("*.json"))
-    configs = {n: load_config(n) for n in names}
-    paper = configs["paper"]
-
-    def value(config, key):
-        for part in key.keys:
-            if not isinstance(config, dict) or part not in config:
-                return None
-            config = config[part]
-        return config
-    def show(v):
-        text = json.dumps(v)
-        return f"`{text if len(text) <= 60 else text[:56] + ' ...'}`"
-    kind = lambda v: {bool: "true/false", int: "number", float: "number", str: "string", list: "list",
-                      dict: "section", type(None): "number or null"}[type(v)]
-    others = [n for n in names if n != "paper"]
-    lines = ["# Config reference", "",
-             "Generated from `voxelnet_keras/config_keys.py` by `python -m voxelnet_keras.config_keys` (a test "
-             "fails when they differ). A config is JSON: `\"base\"` names the config it changes, and only the "
-             "keys it changes follow; every key below is checked when the config loads (unknown keys, with the "
-             "nearest valid name; values of another kind; ranges and choices).", "",
-             "Adding a key means one row in `KEYS` (its meaning, range or choices, the version it came in and, "
-             "for a new version, what older runs meant by it), its default in `paper.json`, and the code that "
-             "uses it. For example, `Key(\"inference.min_height\", \"boxes lower than this many metres are "
-             "dropped\", range=(0, None), added=7, before=0.0)` with `\"min_height\": 0.0` in paper.json's "
-             "`inference` (and `VERSION = 7` in config.py): run configs of version 6 then read as 0.0.", "",
-             "| key | meaning | type | range or choices | `paper` | " + " | ".join(f"`{n}`" for n in others)
-             + " | since |", "| --- | --- | --- | --- | --- | " + " | ".join("---" for _ in others) + " | --- |"]
-    for key in KEYS:
-        if key.path == "base":
-            lines.append(f"| `base` | {key.meaning} | string | a config name or path | - | "
-                         + " | ".join(f"`{json.loads((CONFIG_DIR / f'{n}.json').read_text()).get('base', '-')}`"
-                                      for n in others) + " | 1 |")
-            continue
-        default = value(paper, key)
-        limits = (f"{key.range[0]} to {'any' if key.range[1] is None else key.range[1]}" if key.range else
-                  ", ".join(f"`{c}`" for c in key.choices) if key.choices else "")
-        cells = [show(value(configs[n], key)) if value(configs[n], key) != default else "" for n in others]
-        since = f"{key.added} (older runs: `{json.dumps(key.before)}`)" if key.added > 1 else "1"
-        lines.append(f"| `{key.path}` | {key.meaning} | {kind(default)} | {limits} | {show(default)} | "
-                     + " | ".join(cells) + f" | {since} |")
-    return "\n".join(lines) + "\n"
-
-
-if __name__ == "__main__":
-    DOC.write_text(markdown())
-    print(f"wrote {DOC}", file=sys.stderr)
