@@ -20,7 +20,7 @@ def native_bf16():
         pytest.skip("this CPU emulates bf16 (no AMX or AVX-512 BF16): --precision auto uses fp32 here")
 
 
-# The longest files first (measured: docs/performance.md), so that the two test workers (pytest.ini: a
+# The longest files first (measured: docs/performance.md), so that the two test workers (pyproject.toml: a
 # file to each, in this order) finish together instead of one starting a long fixture when the other
 # is nearly done.
 LONGEST_FILES_FIRST = ("test_fused_system.py", "test_notebooks.py", "test_fusion.py", "test_voxelnet_train.py",

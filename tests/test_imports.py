@@ -58,7 +58,7 @@ def test_the_root_holds_the_design_card_and_nothing_else():
     tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
     assert {path.split("/")[0] for path in tracked} == {
         "README.md", "requirements.txt", "voxelnet_keras", "resnet_fastai", "notebooks", "fusion.py", "tests",
-        "paper_tables.py", "kitti", "docs", "tools", ".ci", ".gitignore", "pytest.ini"}
+        "paper_tables.py", "kitti", "docs", "tools", ".ci", ".gitignore", "pyproject.toml"}
 
 
 def test_only_the_top_imports_the_tools_and_nothing_imports_the_top():
