@@ -55,7 +55,7 @@ def test_every_relative_link_and_quoted_section_resolves():
 def test_the_experiment_log_is_linked_from_the_readme_once_and_the_card_is_short():
     assert len(re.findall(r"\]\(docs/dev/experiments\.md[)#]", README)) == 1
     card = README.split("\n## Results card\n", 1)[1].split("\n## ", 1)[0]
-    rows = [line for line in card.splitlines() if line.startswith("| ") and not line.startswith("| what ")]
+    rows = [line for line in card.splitlines() if line.startswith("| ") and not line.startswith(("| what ", "| ---"))]
     assert 1 <= len(rows) <= 8
 
 
