@@ -45,8 +45,9 @@ def test_balancing_is_seeded(synth_root):
     found, _ = collect(kitti.Dataset(synth_root), kitti.Dataset(synth_root).ids("all"), progress=False)
     a, b, c = balance(found, 3, 0), balance(found, 3, 0), balance(found, 3, 1)
     assert [(f, i) for f, i, _ in a] == [(f, i) for f, i, _ in b] != [(f, i) for f, i, _ in c]
-    assert {o.type: sum(o.type == t for *_, o in a) for *_, o in a for t in [o.type]} == \
-        {t: 3 for t in ("Car", "Van", "Truck", "Pedestrian", "Cyclist")}
+    available = {t: sum(o.type == t for *_, o in found) for t in ("Car", "Van", "Truck", "Pedestrian", "Cyclist")}
+    kept = {t: sum(o.type == t for *_, o in a) for t in available}
+    assert kept == {t: min(3, n) for t, n in available.items()} and sum(available.values()) > 15   # at most 3 a class
 
 
 def test_metrics_against_hand_computation():
