@@ -141,10 +141,7 @@ class Fusion:
         the detector's boxes in the camera's view, projected once, and a class for each one the image
         (darkened by `gamma`) shows large enough."""
         timing = {"load": 0.0} if timing is None else timing
-        t = time.perf_counter()
-        points = points[kitti.fov_mask(points, calib, image.shape)]
-        timing["fov"] = time.perf_counter() - t
-        detections = self.detector.detect_points(points, calib, image.shape[:2], score_threshold, timing)
+        detections, points = self.detector.detect_cloud(points, calib, image.shape[:2], score_threshold, timing)
         t = time.perf_counter()
         image = darken(image, gamma)
         crops, where = crops_to_classify(detections, image)

@@ -70,17 +70,22 @@ class Detector:
 
     def detect_frame(self, data, frame_id, score_threshold=None, timing=None, counts=None):
         """One frame of a kitti.Dataset, read, FOV-cropped and detected: (kitti.Detections, the FOV points)."""
-        import kitti
         from kitti.io import finite_points
         timing = {} if timing is None else timing
         t = time.perf_counter()
         calib, shape = data.calib(frame_id), data.image_shape(frame_id)
         points = finite_points(data.velodyne(frame_id), f"frame {frame_id}")
         timing["load"] = time.perf_counter() - t
+        return self.detect_cloud(points, calib, shape, score_threshold, timing, counts)
+
+    def detect_cloud(self, points, calib, image_shape, score_threshold=None, timing=None, counts=None):
+        """A whole Velodyne cloud, cropped to the camera's view and detected: (kitti.Detections, the FOV points)."""
+        import kitti
+        timing = {} if timing is None else timing
         t = time.perf_counter()
-        points = points[kitti.fov_mask(points, calib, shape)]
+        points = points[kitti.fov_mask(points, calib, image_shape)]
         timing["fov"] = time.perf_counter() - t
-        return self.detect_points(points, calib, shape, score_threshold, timing, counts), points
+        return self.detect_points(points, calib, image_shape, score_threshold, timing, counts), points
 
 
 def main(argv=None):
