@@ -25,8 +25,8 @@ from tqdm import tqdm
 import kitti
 from kitti.cli import command_parser, out_folder
 from kitti.eval import format_class_recall
-from kitti.io import write_text_atomic
-from kitti.io import read_csv
+from kitti.frame import read_frame
+from kitti.io import read_csv, write_text_atomic
 
 PAPER = {
     "table_3_1": {"easy": 75.52, "moderate": 54.73, "hard": 53.92, "inference_ms": 253},
@@ -84,7 +84,7 @@ def voxelnet_table(run, data, ids, out):
         totals = []
         for frame in tqdm(todo, desc="VoxelNet", unit="frame"):
             timing = {}
-            detections, _ = detector.detect_frame(data, frame, timing=timing)
+            detections = detector.detect(read_frame(data, frame, timing=timing), timing=timing)
             kitti.write_labels(results / f"{frame}.txt", detections.objects())
             totals.append(sum(timing.values()))
         write_text_atomic(timing_path, json.dumps({"ms": 1000 * float(np.median(totals[1:] or totals))}))
@@ -108,7 +108,8 @@ def classifier_tables(run):
 
 def fused_ap(voxelnet_run, classifier_run, data, ids, out, device="auto"):
     """Fuse the split (unless done) and score it: official per class and paper protocol."""
-    from fusion import Fusion, evaluate_split
+    from late_fusion import Fusion
+    from late_fusion.evaluation import evaluate_split
     fused = out / "fused_results" / weights_key(voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth")
     todo = frames_to_do(fused, ids)
     if todo:

@@ -4,7 +4,8 @@ import dataclasses
 
 import numpy as np
 
-from .geometry import box2d_from_corners, box3d_corners, lidar_to_camera_boxes, observation_angle
+from .geometry import (box2d_from_edges, box3d_corners, camera_to_lidar_boxes, lidar_to_camera_boxes,
+                       observation_angle, projected_edges)
 from .io import Object3D
 
 
@@ -15,14 +16,24 @@ class Detections:
     box2d: np.ndarray       # (N, 4) x1, y1, x2, y2 clipped to the image; NaN for a box behind the camera
     alpha: np.ndarray       # (N,) observation angle
     score: np.ndarray       # (N,) the detector's
+    edges: np.ndarray       # (N, 12, 2, 2) the box's edges in image_2 (pixels), cut at the near plane
+    edge_shown: np.ndarray  # (N, 12) bool: the edge is at least partly in front of the near plane
 
     @classmethod
     def project(cls, lidar, score, calib, image_shape):
-        """LiDAR boxes and their scores -> camera boxes, image-clipped 2D boxes (near plane cut), alpha."""
+        """LiDAR boxes and their scores -> camera boxes, their edges in the image (near plane cut),
+        image-clipped 2D boxes, alpha: the one projection the crops, results and pictures share."""
         lidar = np.asarray(lidar, np.float64).reshape(-1, 7)
         camera = lidar_to_camera_boxes(lidar, calib)
-        box2d = box2d_from_corners(box3d_corners(camera), calib, image_shape)
-        return cls(lidar, camera, box2d, observation_angle(camera), np.asarray(score, np.float64).reshape(-1))
+        edges, shown = projected_edges(box3d_corners(camera), calib)
+        return cls(lidar, camera, box2d_from_edges(edges, shown, image_shape), observation_angle(camera),
+                   np.asarray(score, np.float64).reshape(-1), edges, shown)
+
+    @classmethod
+    def of_labels(cls, objects, calib, image_shape):
+        """A frame's labels (not DontCare) as boxes to draw beside the detections, score 1."""
+        camera = np.array([o.box3d for o in objects if o.type != "DontCare"], np.float64).reshape(-1, 7)
+        return cls.project(camera_to_lidar_boxes(camera, calib), np.ones(len(camera)), calib, image_shape)
 
     def __len__(self):
         return len(self.score)

@@ -1,46 +1,45 @@
 """The fusion's pictures: the projected 3D boxes on the camera image, and the bird's-eye view
-(points, boxes with their heading, a range grid and the camera's field of view). With `truth`
-(the frame's labels) the ground truth is drawn beside the detections, in magenta."""
+(points, boxes with their heading, a range grid and the camera's field of view). Boxes come as
+kitti.Detections, projected once (`Detections.project`), with each box's class (None: not
+classified) and probability; `truth` (`Detections.of_labels`) is drawn beside them in magenta.
+Each returns the picture (RGB); the caller writes it (kitti.io.write_png_atomic)."""
 import numpy as np
 
 import kitti
-from kitti.io import write_png_atomic
 
 CLASSIFIED, UNCLASSIFIED, TRUTH = (0, 220, 0), (255, 160, 0), (255, 0, 255)     # RGB, as the images
 GRID_METRES = 10
 
 
-def _colour(d):
-    return CLASSIFIED if d["class"] else UNCLASSIFIED
+def _colour(name):
+    return CLASSIFIED if name else UNCLASSIFIED
 
 
-def _draw_box3d(canvas, camera_box, calib, colour):
-    """A 3D box's edges, cut at the near plane (as its 2D box is)."""
+def _draw_edges(canvas, edges, shown, colour):
+    """A box's projected edges (`Detections.edges`), those in front of the near plane."""
     import cv2
-    segments, valid = kitti.geometry.near_clipped_edges(kitti.box3d_corners(np.asarray(camera_box)[None]))
-    uv = calib.rect_to_image(segments[0][valid[0]].reshape(-1, 3)).reshape(-1, 2, 2)
-    for a, b in np.clip(uv, -10000, 10000).astype(int):
+    for a, b in np.clip(edges[shown], -10000, 10000).astype(int):
         cv2.line(canvas, tuple(a), tuple(b), colour, 2, cv2.LINE_AA)
 
 
-def draw_image(image, detections, calib, path, truth=()):
+def image_picture(image, detections, classes, probabilities, truth=None):
+    """The camera image with the boxes' edges and their class (RGB, as `image`)."""
     import cv2
     canvas = image.copy()
-    for obj in truth:
-        if obj.type != "DontCare":
-            _draw_box3d(canvas, obj.box3d, calib, TRUTH)
-    for d in detections:
-        if d["box2d"] is None:
-            continue
-        _draw_box3d(canvas, d["camera_box"], calib, _colour(d))
-        label = f"{d['class']} {d['probability']:.2f}" if d["class"] else "unclassified"
-        x1, y1 = int(d["box2d"][0]), max(int(d["box2d"][1]) - 4, 10)
-        cv2.putText(canvas, label, (x1, y1), cv2.FONT_HERSHEY_SIMPLEX, 0.5, _colour(d), 1, cv2.LINE_AA)
-    write_png_atomic(path, canvas)
+    if truth is not None:
+        for edges, shown in zip(truth.edges, truth.edge_shown):
+            _draw_edges(canvas, edges, shown, TRUTH)
+    for k in np.flatnonzero(detections.in_image):
+        name, colour = classes[k], _colour(classes[k])
+        _draw_edges(canvas, detections.edges[k], detections.edge_shown[k], colour)
+        label = f"{name} {probabilities[k]:.2f}" if name else "unclassified"
+        x1, y1 = int(detections.box2d[k, 0]), max(int(detections.box2d[k, 1]) - 4, 10)
+        cv2.putText(canvas, label, (x1, y1), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
+    return canvas
 
 
-def draw_bev(points, detections, config, path, calib=None, image_shape=None, truth=(), scale=10):
-    """Bird's-eye view of the detection range, x (forward) up the picture, y (left) to the left."""
+def bev_picture(points, detections, classes, config, calib=None, image_shape=None, truth=None, scale=10):
+    """Bird's-eye view of the detection range, x (forward) up the picture, y (left) to the left (RGB)."""
     import cv2
     r = config["point_range"]
     height, width = int((r["x"][1] - r["x"][0]) * scale), int((r["y"][1] - r["y"][0]) * scale)
@@ -60,9 +59,8 @@ def draw_bev(points, detections, config, path, calib=None, image_shape=None, tru
     row, col = (r["x"][1] - points[:, 0]) * scale, (r["y"][1] - points[:, 1]) * scale
     ok = (row >= 0) & (row < height) & (col >= 0) & (col < width)
     canvas[row[ok].astype(int), col[ok].astype(int)] = (200, 200, 200)
-    boxes = [(kitti.camera_to_lidar_boxes(o.box3d[None], calib)[0], TRUTH, None)
-             for o in truth if o.type != "DontCare" and calib is not None]
-    boxes += [(np.array(d["lidar_box"]), _colour(d), d["class"]) for d in detections]
+    boxes = [(box, TRUTH, None) for box in (() if truth is None else truth.lidar)]
+    boxes += [(box, _colour(name), name) for box, name in zip(detections.lidar, classes)]
     for box, colour, name in boxes:
         corners = kitti.iou.rect_corners(box[[0, 1, 3, 4, 6]][None])[0]
         poly = to_pixels(corners).astype(np.int32)
@@ -72,4 +70,4 @@ def draw_bev(points, detections, config, path, calib=None, image_shape=None, tru
                  cv2.LINE_AA)
         if name:
             cv2.putText(canvas, name, tuple(poly[0]), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
-    write_png_atomic(path, canvas)
+    return canvas

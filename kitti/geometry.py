@@ -45,17 +45,20 @@ def near_clipped_edges(corners):
     return np.stack([a, b], 2), (da >= 0) | (db >= 0)
 
 
-def box2d_from_corners(corners, calib, image_shape):
-    """(N, 8, 3) camera corners -> (N, 4) x1, y1, x2, y2 clipped to the image.
-
-    Edges that cross the near plane are cut there, so boxes partly behind the camera
-    project correctly. A box wholly behind the camera gives a row of NaN; a box wholly
-    outside the image gives a degenerate box (x1 == x2 or y1 == y2) on the border.
-    """
+def projected_edges(corners, calib):
+    """(N, 8, 3) camera corners -> the 12 edges in image_2, cut at the near plane first (so a box
+    partly behind the camera projects correctly): (N, 12, 2, 2) pixel end points and (N, 12)
+    whether any of the edge is in front of the plane."""
     segments, valid = near_clipped_edges(corners)
-    n = len(segments)
+    uv = calib.rect_to_image(segments.reshape(-1, 3)).reshape(len(segments), 12, 2, 2)
+    return uv, valid
+
+
+def box2d_from_edges(uv, valid, image_shape):
+    """Projected edges (`projected_edges`) -> (N, 4) x1, y1, x2, y2 clipped to the image. A box wholly
+    behind the camera gives a row of NaN; a box wholly outside the image gives a degenerate box
+    (x1 == x2 or y1 == y2) on the border."""
     height, width = image_shape[:2]
-    uv = calib.rect_to_image(segments.reshape(-1, 3)).reshape(n, 12, 2, 2)
     keep = np.repeat(valid[..., None], 2, -1)[..., None]
     lo = np.where(keep, uv, np.inf).min((1, 2))
     hi = np.where(keep, uv, -np.inf).max((1, 2))
@@ -64,6 +67,11 @@ def box2d_from_corners(corners, calib, image_shape):
     box = np.clip(box, 0, limit)
     box[~valid.any(1)] = np.nan
     return box
+
+
+def box2d_from_corners(corners, calib, image_shape):
+    """(N, 8, 3) camera corners -> (N, 4) image-clipped 2D boxes (`box2d_from_edges`)."""
+    return box2d_from_edges(*projected_edges(corners, calib), image_shape)
 
 
 def crop_box(image, box2d):

@@ -122,12 +122,12 @@ display(Image(os.path.join(WORK, "demo_out", f"{frame}_bev.png")))''',
         setup, params_cell(needs_kitti=True),
         '''if SMOKE and not os.path.isdir(os.path.join(DATA_ROOT, "training")):
     sh("-m", "kitti.synth", "--out", DATA_ROOT, "--frames", 8, "--seed", 0)''',
-        '''import kitti, numpy as np
+        '''import kitti
+from kitti.frame import read_frame
 data = kitti.Dataset(DATA_ROOT)
 frame = data.ids(SPLIT_TRAIN)[0]
-points, calib = data.velodyne(frame), data.calib(frame)
-mask = kitti.fov_mask(points, calib, data.image(frame).shape)
-print(f"frame {frame}: {len(points)} points, {mask.mean():.1%} in the camera's view (the paper keeps only those)")''',
+cloud, seen = data.velodyne(frame), read_frame(data, frame).points
+print(f"frame {frame}: {len(cloud)} points, {len(seen) / len(cloud):.1%} in the camera's view (the paper keeps only those)")''',
         '''sh("-m", "resnet_fastai.crops", "--data-root", DATA_ROOT, "--split", SPLIT_TRAIN, "--out", os.path.join(WORK, "crops"),
    "--per-class", 1000)
 from IPython.display import Image, display

@@ -11,7 +11,8 @@ import pytest
 
 import kitti
 from conftest import fusion_cli
-from fusion import FusedFrame, crops_to_classify
+from kitti.frame import Frame, read_frame
+from late_fusion import FusedFrame, crops_to_classify
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -221,8 +222,9 @@ def two_boxes_fused(sample):
     calib, image = sample.calib("000001"), sample.image("000001")
     lidar = np.array([[20.0, 0, -0.8, 3.9, 1.6, 1.5, 0], [25.0, 3, -0.8, 3.9, 1.6, 1.5, 0]])
     detections = kitti.Detections.project(lidar, np.array([0.8, 0.8]), calib, image.shape)
-    return FusedFrame(detections, [{"Car": 0.5, "Van": 0.3, "Truck": 0.2}, None], [None, "too small to classify"],
-                      image, np.zeros((0, 4)), {})
+    frame = Frame("000001", np.zeros((0, 4)), calib, image.shape[:2], image)
+    return FusedFrame(frame, detections, [{"Car": 0.5, "Van": 0.3, "Truck": 0.2}, None], [None, "too small to classify"],
+                      image, 1.0, {})
 
 
 def test_fused_score_is_the_detector_score_or_its_product_with_the_class_probability(sample):
@@ -258,39 +260,49 @@ def test_a_fused_frame_builds_each_result_object_once(sample, monkeypatch):
 def test_a_box_across_the_near_plane_is_drawn_cut_there(sample, tmp_path):
     """A car half behind the camera: its edges are cut at the near plane (as its 2D box is) and
     drawn, not skipped."""
-    import cv2
-    from kitti.drawing import draw_image
+    from kitti.drawing import image_picture
     from kitti.geometry import NEAR_PLANE, near_clipped_edges
     calib = sample.calib("000001")
     box = np.array([[1.5, 1.6, 1.0, 1.5, 1.6, 3.9, -np.pi / 2]])      # length along z: from -0.95 to 2.95 m
     segments, valid = near_clipped_edges(kitti.box3d_corners(box))
     assert valid.any() and not valid.all()
     assert np.all(segments[valid][..., 2] >= NEAR_PLANE - 1e-9)
-    box2d = kitti.box2d_from_corners(kitti.box3d_corners(box), calib, (375, 1242))[0]
-    det = {"box2d": box2d.tolist(), "camera_box": box[0].tolist(), "class": "Car", "probability": 0.9}
-    draw_image(np.zeros((375, 1242, 3), np.uint8), [det], calib, tmp_path / "near.png")
-    drawn = cv2.imread(str(tmp_path / "near.png"))
+    detections = kitti.Detections.project(kitti.camera_to_lidar_boxes(box, calib), [0.9], calib, (375, 1242))
+    assert detections.in_image[0] and list(detections.edge_shown[0]) == list(valid[0])
+    drawn = image_picture(np.zeros((375, 1242, 3), np.uint8), detections, ["Car"], [0.9])
     assert (drawn[..., 1] > 200).sum() > 500                           # green edges are there
 
 
 def test_show_gt_draws_the_labels_beside_the_detections_in_both_pictures(sample, tmp_path):
-    import cv2
-    from kitti.drawing import TRUTH, draw_bev, draw_image
+    from kitti.drawing import TRUTH, bev_picture, image_picture
     from voxelnet_keras.config import load_config
-    frame = "000001"
-    calib, image, truth = sample.calib(frame), sample.image(frame), sample.labels(frame)
-    points = sample.velodyne(frame)
-    magenta = lambda path: int(np.all(cv2.imread(str(path)) == TRUTH, -1).sum())
-    for shown in ((), truth):
-        draw_image(image, [], calib, tmp_path / "img.png", shown)
-        draw_bev(points, [], load_config("paper"), tmp_path / "bev.png", calib, image.shape, shown)
+    frame = read_frame(sample, "000001", image=True, labels=True)
+    calib, image = frame.calib, frame.image
+    none = kitti.Detections.project(np.zeros((0, 7)), np.zeros(0), calib, image.shape)
+    magenta = lambda picture: int(np.all(picture == TRUTH, -1).sum())
+    for shown in (None, kitti.Detections.of_labels(frame.labels, calib, image.shape)):
+        picture = image_picture(image, none, [], [], shown)
+        bev = bev_picture(frame.points, none, [], load_config("paper"), calib, image.shape, shown)
         if shown:
-            assert magenta(tmp_path / "img.png") > 200 and magenta(tmp_path / "bev.png") > 50
+            assert magenta(picture) > 200 and magenta(bev) > 50
         else:
-            assert magenta(tmp_path / "img.png") == 0 and magenta(tmp_path / "bev.png") == 0
-    # the camera's field of view: two rays from the sensor, the range rings every 10 m
-    bev = cv2.imread(str(tmp_path / "bev.png"))
-    assert np.all(bev == (90, 90, 0), -1).sum() > 300 and np.all(bev == (60, 60, 60), -1).sum() > 300
+            assert magenta(picture) == 0 and magenta(bev) == 0
+    # the camera's field of view: two rays from the sensor (RGB 0, 90, 90), the range rings every 10 m
+    assert np.all(bev == (0, 90, 90), -1).sum() > 300 and np.all(bev == (60, 60, 60), -1).sum() > 300
+
+
+def test_the_pictures_draw_the_projection_the_detections_carry(sample, monkeypatch):
+    """The boxes are projected once, by kitti.Detections: drawing them calls no projection, and
+    the green pixels lie where the carried edges say."""
+    from kitti.drawing import CLASSIFIED, image_picture
+    fused = two_boxes_fused(sample)
+    calls = []
+    monkeypatch.setattr(kitti.Calibration, "rect_to_image", lambda *a: calls.append(a))
+    picture = image_picture(np.zeros_like(fused.image), fused.detections, fused.classes(), fused.class_probability())
+    assert calls == []
+    green = np.all(picture == CLASSIFIED, -1)
+    ends = np.round(fused.detections.edges[0].reshape(-1, 2)).astype(int)       # (u, v) of the first box's corners
+    assert green[ends[:, 1].clip(0, 374), ends[:, 0].clip(0, 1241)].mean() > 0.5
 
 
 def test_low_light_darkens_the_camera_and_leaves_the_lidar_boxes_alone(weights, sample_root, tmp_path):
@@ -306,6 +318,28 @@ def test_low_light_darkens_the_camera_and_leaves_the_lidar_boxes_alone(weights, 
     assert study["lidar_detections_unchanged"] is True
     assert len({r["lidar_ap_moderate"] for r in study["rows"]}) == 1
     assert (tmp_path / "dark" / "low_light.png").is_file() and (tmp_path / "dark" / "darken_6" / "000004.json").is_file()
+
+
+def test_the_low_light_study_detects_once_a_frame_and_classifies_at_every_gamma(small_run, sample_classifier, sample,
+                                                                                tmp_path, capsys):
+    from late_fusion import Fusion
+    from late_fusion.low_light import DARKNESS, low_light_study
+    from late_fusion.outputs import FrameOptions
+    fusion = Fusion(small_run / "voxelnet.weights.h5", sample_classifier)
+    calls = {"detect": 0, "classify": 0}
+    detect, classify = fusion.detector.detect, fusion.classifier.predict
+
+    def counted(name, call):
+        def run(*args, **kwargs):
+            calls[name] += 1
+            return call(*args, **kwargs)
+        return run
+    fusion.detector.detect, fusion.classifier.predict = counted("detect", detect), counted("classify", classify)
+    ids = ["000001", "000004"]
+    low_light_study(fusion, sample, ids, tmp_path, FrameOptions(score_threshold=0.05))
+    assert calls["detect"] == len(ids)
+    assert calls["classify"] >= len(ids) * len(DARKNESS)              # the boxes' crops and the labels' at each gamma
+    assert "LiDAR detections unchanged across darkness: True" in capsys.readouterr().out
 
 
 def test_the_readmes_from_python_section_runs_and_fuses_as_the_command_does(small_run, sample_classifier, sample_root,

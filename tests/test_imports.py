@@ -58,13 +58,24 @@ def test_the_root_holds_the_design_card_and_nothing_else():
     tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
     assert {path.split("/")[0] for path in tracked} == {
         "README.md", "requirements.txt", "voxelnet_keras", "resnet_fastai", "notebooks", "fusion.py", "tests",
-        "paper_tables.py", "kitti", "docs", "tools", ".ci", ".gitignore", "pyproject.toml"}
+        "paper_tables.py", "kitti", "late_fusion", "docs", "tools", ".ci", ".gitignore", "pyproject.toml"}
 
 
 def test_only_the_top_imports_the_tools_and_nothing_imports_the_top():
-    """fusion.py takes the demo's preparation from tools/; no package imports a tool, fusion or the tables."""
+    """fusion.py takes the demo's preparation from tools/; no package imports a tool, fusion or the
+    tables; no tool imports fusion or the tables; the fusion package imports no network package at
+    its modules' top (a picture or a score needs neither framework)."""
     top = {"tools", "fusion", "paper_tables"}
-    for package in ("kitti", "voxelnet_keras", "resnet_fastai"):
+    for package in ("kitti", "voxelnet_keras", "resnet_fastai", "late_fusion"):
         for path in (REPO / package).glob("*.py"):
             assert not {n.split(".")[0] for n in imported(path)} & top, path
     assert {n.split(".")[0] for n in imported(REPO / "fusion.py")} & top == {"tools"}
+    for path in [*(REPO / "tools").glob("*.py"), REPO / "paper_tables.py"]:
+        assert not {n.split(".")[0] for n in imported(path)} & {"fusion", "paper_tables"}, path
+
+
+def test_one_reader_reads_a_frame_and_crops_it_to_the_cameras_view():
+    """kitti.frame is the only module that crops a cloud to image_2's view (kitti.fov_mask)."""
+    users = {path.relative_to(REPO).as_posix() for path in REPO.glob("*/*.py") if path.parts[-2] != "tests"
+             and "fov_mask(" in path.read_text()} | {p.name for p in REPO.glob("*.py") if "fov_mask(" in p.read_text()}
+    assert users == {"kitti/frame.py", "kitti/geometry.py"}

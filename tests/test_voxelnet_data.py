@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import kitti
+from kitti.frame import read_frame
 from kitti.geometry import lidar_bev_rects
 from kitti.iou import bev_iou
 from voxelnet_keras.anchors import make_anchors
@@ -57,7 +58,7 @@ def test_voxelize_equals_brute_force_on_real_frames(sample):
             np.testing.assert_allclose(feats[:n, 4:], kept[:, :3] - kept[:, :3].mean(0), atol=1e-5)
 
 
-def test_centre_offsets_say_where_in_its_voxel_a_point_lies(sample):
+def test_centre_offsets_say_where_in_its_voxel_a_point_lies(sample, tmp_path):
     """`voxel_offsets: [mean, centre]` (the demo config): features 7-9 are a point minus its voxel's
     centre, within half a voxel; 4-6 stay the paper's offsets to the voxel mean."""
     demo = load_config("demo")
@@ -71,8 +72,10 @@ def test_centre_offsets_say_where_in_its_voxel_a_point_lies(sample):
         np.testing.assert_allclose(feats[:n, 7:], feats[:n, :3] - centre, atol=1e-5)
         assert np.all(np.abs(feats[:n, 7:]) <= size / 2 + 1e-5)
         np.testing.assert_allclose(feats[:n, 4:7], feats[:n, :3] - feats[:n, :3].mean(0), atol=1e-5)
-    with pytest.raises(ValueError, match=re.escape("voxel_offsets ['center'] unknown; each is one of ['mean', 'centre']")):
-        voxelize(points, {**demo, "voxel_offsets": ["mean", "center"]})
+    (tmp_path / "c.json").write_text(json.dumps({"base": "demo", "voxel_offsets": ["mean", "center"]}))
+    with pytest.raises(ValueError, match=re.escape("config key 'voxel_offsets' is ['mean', 'center']; each item one "
+                                                   "of mean, centre")):
+        load_config(tmp_path / "c.json")
 
 
 def test_voxels_over_t_are_sampled_at_random():
@@ -183,8 +186,8 @@ def test_a_malformed_extra_anchor_size_is_named(tmp_path):
     for size, shown in (({"l": 10.1, "w": 2.6, "h": 3.3}, "'h': 3.3}"), ({"l": 0, "w": 2.6, "h": 3.3, "z": 0}, "'l': 0")):
         path = tmp_path / "c.json"
         path.write_text(json.dumps({"name": "c", "base": "paper", "anchor": {"extra_sizes": [size]}}))
-        with pytest.raises(ValueError, match=re.escape("c.json: config key 'anchor.extra_sizes' item 0 is ") + ".*"
-                           + re.escape(shown) + ".*l, w, h above 0"):
+        with pytest.raises(ValueError, match=re.escape("c.json: config key 'anchor.extra_sizes' is ") + ".*"
+                           + re.escape(shown) + ".* at item 0; expected .*l, w, h above 0"):
             load_config(str(path))
 
 
@@ -271,7 +274,8 @@ def test_flip_mirrors_points_and_boxes_and_keeps_points_in_their_box(sample):
 
 def test_augmentation_keeps_points_in_boxes_and_reverts_collisions(sample):
     source = FrameSource(sample.root, PAPER)
-    points, calib, _ = source.cloud("000001")
+    f = read_frame(source.data, "000001")
+    points, calib = f.points, f.calib
     boxes, _ = ground_truth(sample.labels("000001"), calib, PAPER)
     before = kitti.points_in_lidar_boxes(points, boxes).sum(0)
     for seed in range(5):
@@ -300,7 +304,8 @@ def test_the_object_bank_holds_the_seen_objects_of_the_pasted_classes(sample):
     source.fill_bank(frames)
     expected = 0
     for frame in frames:
-        points, calib, _ = source.cloud(frame)
+        f = read_frame(source.data, frame)
+        points, calib = f.points, f.calib
         cars = [o for o in sample.labels(frame) if o.type == "Car"]
         boxes = kitti.camera_to_lidar_boxes(np.array([o.box3d for o in cars]).reshape(-1, 7), calib)
         expected += int((kitti.points_in_lidar_boxes(points, boxes).sum(0) >= 5).sum())
@@ -484,7 +489,8 @@ def test_a_box_without_lidar_points_is_ignored_never_positive(sample, sample_roo
     space nor negative), the real car keeps its positives; `example` applies the same rule."""
     from voxelnet_keras.data import unseen
     source = FrameSource(sample_root, PAPER)
-    points, calib, _ = source.cloud("000003")
+    f = read_frame(source.data, "000003")
+    points, calib = f.points, f.calib
     boxes, ignored = ground_truth(sample.labels("000003"), calib, PAPER)
     phantom = boxes[0].copy()
     phantom[1] += 12.0
@@ -506,7 +512,8 @@ def test_a_box_without_lidar_points_is_ignored_never_positive(sample, sample_roo
     synth_source = FrameSource(synth_root, PAPER)
     hidden = 0
     for frame in synth_source.data.ids("all"):
-        pts, calib, _ = synth_source.cloud(frame)
+        f = read_frame(synth_source.data, frame)
+        pts, calib = f.points, f.calib
         boxes, ignored = ground_truth(synth_source.data.labels(frame), calib, PAPER)
         empty = unseen(kitti.points_in_lidar_boxes(pts, boxes), PAPER)
         expected, _ = assign_targets(synth_source.anchors, boxes, ignored | empty, PAPER)

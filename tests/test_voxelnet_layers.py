@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 import tensorflow as tf
 
+import kitti
+from kitti.frame import read_frame
 from voxelnet_keras.layers import BatchNorm, ConvBNReLU, SparseConv3DBNReLU, _conv_nd, matmul_kernel_gradients_needed
 from voxelnet_keras.loss import voxelnet_loss
 from voxelnet_keras.config import load_config
@@ -284,11 +286,10 @@ def test_moving_averages_keep_a_box_independent_of_points_far_from_it(sample_roo
     near the sensor (x < 10 m), out of every convolution's reach; with the moving averages
     (`inference.batchnorm: moving`, what frozen BatchNorm epochs train for) it changes nothing."""
     import keras
-    from voxelnet_keras.data import FrameSource
     from voxelnet_keras.model import build_model
     from voxelnet_keras.voxelize import voxelize
     config = load_config("small")
-    voxels = voxelize(FrameSource(sample_root, config).cloud("000001")[0], config)
+    voxels = voxelize(read_frame(kitti.Dataset(sample_root), "000001").points, config)
     near = voxels["coords"][:, 2] * config["voxel_size"]["x"] < 35
     assert (~near).sum() > 500
     near_columns = slice(0, 10 * 64 // 51)                           # x < 10 m on the 64-wide output map
@@ -309,13 +310,12 @@ def test_the_heads_give_every_anchor_size_its_score_and_residuals(sample_root):
     regression seven, in make_anchors' order: zero residuals decode to the anchors themselves."""
     import keras
     from voxelnet_keras.anchors import make_anchors
-    from voxelnet_keras.data import FrameSource
     from voxelnet_keras.model import build_model
     from voxelnet_keras.postprocess import detect
     from voxelnet_keras.voxelize import voxelize
     config = load_config("small")
     config["anchor"]["extra_sizes"] = [{"l": 10.1, "w": 2.6, "h": 3.3, "z": -0.1}]
-    voxels = voxelize(FrameSource(sample_root, config).cloud("000001")[0], config)
+    voxels = voxelize(read_frame(kitti.Dataset(sample_root), "000001").points, config)
     keras.utils.set_random_seed(0)
     score, regression = build_model(config)({k: tf.constant(x[None]) for k, x in voxels.items()}, training=False)
     anchors = make_anchors(config)

@@ -118,13 +118,14 @@ def test_a_run_without_precision_records_what_the_rule_gives_here(sample_root, o
     assert json.loads((tmp_path / "run" / "run.json").read_text())["precision"] == cpu_precision()
 
 
-def test_a_precision_the_config_cannot_have_is_named():
+def test_a_precision_the_config_cannot_have_is_named(tmp_path):
     from voxelnet_keras.config import load_config, training_precision
     config = load_config("small")
     assert training_precision(config) == "auto" and training_precision(config, "fp16") == "fp16"
-    config["train"]["precision"] = "bf61"
-    with pytest.raises(ValueError, match="config 'small': train.precision 'bf61' is not one of fp32, bf16, fp16, auto"):
-        training_precision(config)
+    (tmp_path / "p.json").write_text(json.dumps({"base": "small", "train": {"precision": "bf61"}}))
+    with pytest.raises(ValueError, match="p.json: config key 'train.precision' is 'bf61'; one of fp32, bf16, fp16, "
+                                         "auto"):
+        load_config(tmp_path / "p.json")
 
 
 def older(config, version):
@@ -244,14 +245,15 @@ def test_batchnorm_freezes_after_its_epoch_stretched_to_the_run():
 
 
 def test_frozen_batchnorm_needs_the_moving_averages_at_inference(tmp_path, sample_root, capsys):
-    """Training refuses such a config, and so does prediction (a run's config.json edited by hand)."""
-    from voxelnet_keras.config import check_batchnorm, load_config
+    """Loading refuses such a config, so training and prediction do (a run's config.json edited by hand)."""
+    from voxelnet_keras.config import load_config
     from voxelnet_keras.predict import main as predict
     config = load_config("small")
     config["train"]["batchnorm_frozen_after_epoch"] = 3
-    with pytest.raises(ValueError, match="inference.batchnorm 'moving'"):
-        check_batchnorm(config)
     (tmp_path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="train.batchnorm_frozen_after_epoch' is 3, which needs inference.batchnorm "
+                                         "'moving'"):
+        load_config(tmp_path / "config.json")
     (tmp_path / "voxelnet.weights.h5").write_bytes(b"")
     with pytest.raises(SystemExit) as exit_:
         predict(["--weights", str(tmp_path / "voxelnet.weights.h5"), "--data-root", str(sample_root),
@@ -259,7 +261,8 @@ def test_frozen_batchnorm_needs_the_moving_averages_at_inference(tmp_path, sampl
     assert exit_.value.code == 2 and "inference.batchnorm 'moving'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
     config["inference"]["batchnorm"] = "moving"
-    check_batchnorm(config)
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    assert load_config(tmp_path / "config.json")["train"]["batchnorm_frozen_after_epoch"] == 3
 
 
 @pytest.mark.slow
@@ -315,11 +318,12 @@ def test_predict_writes_kitti_results(small_run, sample_root, tmp_path):
 
 def test_empty_cloud_gives_zero_detections(small_run):
     from voxelnet_keras.config import load_config
+    from kitti.frame import Frame
     from voxelnet_keras.predict import Detector
     detector = Detector(load_config("small"), small_run / "voxelnet.weights.h5")
     calib = kitti.Calibration(np.eye(3, 4), np.eye(3), np.eye(3, 4))
     for points in (np.zeros((0, 4), np.float32), np.array([[-30.0, 0, 0, 0.5]], np.float32)):
-        detections = detector.detect_points(points, calib, (375, 1242))
+        detections = detector.detect(Frame("000000", points, calib, (375, 1242)))
         assert len(detections) == 0 and detections.lidar.shape == (0, 7) and detections.objects() == []
 
 

@@ -83,8 +83,9 @@ def main(argv=None):
     p.add_argument("--sheet", help="also one JPEG of every frame at half size, image beside bird's-eye view (for docs)")
     args = p.parse_args(argv)
     import kitti
-    from kitti.drawing import draw_bev, draw_image
-    from kitti.io import write_text_atomic
+    from kitti.drawing import bev_picture, image_picture
+    from kitti.frame import read_frame
+    from kitti.io import write_png_atomic, write_text_atomic
     from voxelnet_keras.config import load_config, weights_config
     from voxelnet_keras.predict import Detector
     try:
@@ -98,14 +99,13 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     rows = {}
     for frame in ids:
-        detections, points = detector.detect_frame(data, frame, args.threshold)
-        labels, calib, image = data.labels(frame), data.calib(frame), data.image(frame)
-        rows[frame] = frame_counts(labels, detections, calib, config)
-        records = [{"lidar_box": d.tolist(), "camera_box": c.tolist(), "box2d": b.tolist() if ok else None,
-                    "class": None} for d, c, b, ok in zip(detections.lidar, detections.camera, detections.box2d,
-                                                          detections.in_image)]
-        draw_image(image, records, calib, out / f"{frame}.png", labels)
-        draw_bev(points, records, config, out / f"{frame}_bev.png", calib, image.shape, labels)
+        f = read_frame(data, frame, image=True, labels=True)
+        detections = detector.detect(f, args.threshold)
+        rows[frame] = frame_counts(f.labels, detections, f.calib, config)
+        truth, unclassified = kitti.Detections.of_labels(f.labels, f.calib, f.image_shape), [None] * len(detections)
+        write_png_atomic(out / f"{frame}.png", image_picture(f.image, detections, unclassified, unclassified, truth))
+        write_png_atomic(out / f"{frame}_bev.png", bev_picture(f.points, detections, unclassified, config, f.calib,
+                                                              f.image_shape, truth))
     if args.sheet:
         write_sheet(out, ids, args.sheet)
     total = {k: sum(r[k] for r in rows.values()) for k in next(iter(rows.values()))}

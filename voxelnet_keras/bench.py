@@ -87,7 +87,7 @@ def matmul_peak_tflops(precision, n=4096, repeats=5):
 def time_inference(config, weights, data, ids, precision, repeats):
     from .backend import tf
     from .anchors import make_anchors
-    from kitti.io import finite_points
+    from kitti.frame import read_frame
     from .model import build_model
     from .postprocess import detect
     from .precision import set_precision
@@ -121,15 +121,9 @@ def time_inference(config, weights, data, ids, precision, repeats):
     for repeat in range(repeats + 1):        # pass 0 warms up (traces the functions for every frame's sizes)
         for frame in ids:
             t = {}
+            f = read_frame(data, frame, timing=t)           # "load" and "fov", as predict times them
             s = time.perf_counter()
-            calib, shape = data.calib(frame), data.image_shape(frame)
-            points = finite_points(data.velodyne(frame), frame)
-            t["load"] = time.perf_counter() - s
-            s = time.perf_counter()
-            points = points[kitti.fov_mask(points, calib, shape)]
-            t["fov"] = time.perf_counter() - s
-            s = time.perf_counter()
-            v = voxelize(points, config)
+            v = voxelize(f.points, config)
             t["voxelize"] = time.perf_counter() - s
             inputs = {k: tf.constant(x[None]) for k, x in v.items()}
             s = time.perf_counter()                      # first, as predict runs it, straight after voxelize
@@ -138,7 +132,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
             t["network"] = time.perf_counter() - s
             s = time.perf_counter()
             boxes, scores = detect(score, regression, anchors, config)
-            kitti.Detections.project(boxes, scores, calib, shape).objects()
+            kitti.Detections.project(boxes, scores, f.calib, f.image_shape).objects()
             t["postprocess"] = time.perf_counter() - s
             s = time.perf_counter()                      # then the network's parts, each alone
             vf = vfe(inputs)
@@ -156,7 +150,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
                 rows.append(t)
                 sets = model.middle.columns(inputs["coords"], inputs["num_points"] > 0)
                 columns = [len(c.index) for c in sets + model.rpn.columns(sets[-1])]
-                sizes.append((len(points), int(v["num_points"].sum()), len(v["coords"]), *columns))
+                sizes.append((len(f.points), int(v["num_points"].sum()), len(v["coords"]), *columns))
     ms = {s: 1000 * float(np.median([r[s] for r in rows])) for s in STAGES}
     return ms, sizes, model
 

@@ -5,7 +5,7 @@ import numpy as np
 
 import kitti
 from kitti.geometry import points_in_lidar_boxes
-from kitti.io import finite_points
+from kitti.frame import read_frame
 
 from .anchors import make_anchors
 from .augment import augment
@@ -53,12 +53,6 @@ class FrameSource:
         self._frames, self._held = {}, 0
         self.bank = []
 
-    def cloud(self, frame_id):
-        """FOV-cropped, finite points of a frame (paper 2.1) and its calibration and image shape."""
-        calib, shape = self.data.calib(frame_id), self.data.image_shape(frame_id)
-        points = finite_points(self.data.velodyne(frame_id), f"frame {frame_id}")
-        return points[kitti.fov_mask(points, calib, shape)], calib, shape
-
     def objects(self, frame_id):
         return self.data.labels(frame_id) if self.data.has_labels(frame_id) else []
 
@@ -68,8 +62,9 @@ class FrameSource:
         read-only, until `cache_bytes` are held."""
         if frame_id in self._frames:
             return self._frames[frame_id]
-        points, calib, _ = self.cloud(frame_id)
-        boxes, ignored = ground_truth(self.objects(frame_id), calib, self.config)
+        frame = read_frame(self.data, frame_id, labels=True)        # the points in the camera's view (paper 2.1)
+        points = frame.points
+        boxes, ignored = ground_truth(frame.labels, frame.calib, self.config)
         members = points_in_lidar_boxes(points, boxes)            # counted once: for both uses
         kept = (points, boxes, ignored | unseen(members, self.config), members)
         size = sum(a.nbytes for a in kept)

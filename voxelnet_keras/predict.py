@@ -18,8 +18,6 @@ class Detector:
     """A VoxelNet with its config and anchors: LiDAR cloud -> kitti.Detections, timed by stage."""
 
     def __init__(self, config, weights, precision="fp32"):
-        from .config import check_batchnorm
-        check_batchnorm(config)         # a hand-edited run config could pair frozen training with frame statistics
         weights = Path(weights)
         if not weights.is_file():                        # before TensorFlow loads: say it at once
             raise FileNotFoundError(f"VoxelNet weights {weights} not found "
@@ -43,49 +41,31 @@ class Detector:
         # BatchNorm at inference follows the config's inference.batchnorm (see layers.BatchNorm)
         self.forward = tf.function(lambda inputs: self.model(inputs, training=False), reduce_retracing=True)
 
-    def detect_points(self, points, calib, image_shape, score_threshold=None, timing=None, counts=None):
-        """FOV-cropped points -> kitti.Detections (projected into the image); `counts` as postprocess.detect."""
+    def detect(self, frame, score_threshold=None, timing=None, counts=None):
+        """A kitti.frame.Frame (its points in the camera's view) -> kitti.Detections, projected into
+        the image; `timing` gets each stage's seconds, `counts` as postprocess.detect."""
         import kitti
         from .postprocess import detect
         from .voxelize import voxelize
         timing = {} if timing is None else timing
         t = time.perf_counter()
-        voxels = voxelize(points, self.config)
+        voxels = voxelize(frame.points, self.config)
         timing["voxelize"] = time.perf_counter() - t
         t = time.perf_counter()
         if len(voxels["coords"]) == 0:
             timing["network"] = timing["postprocess"] = 0.0
             if counts is not None:
                 counts.update(candidates=0, after_nms=0)
-            return kitti.Detections.project(np.zeros((0, 7)), np.zeros(0), calib, image_shape)
+            return kitti.Detections.project(np.zeros((0, 7)), np.zeros(0), frame.calib, frame.image_shape)
         inputs = {k: self.tf.constant(v[None]) for k, v in voxels.items()}
         score, regression = self.forward(inputs)
         score, regression = score[0].numpy(), regression[0].numpy()
         timing["network"] = time.perf_counter() - t
         t = time.perf_counter()
         boxes, scores = detect(score, regression, self.anchors, self.config, score_threshold, counts)
-        detections = kitti.Detections.project(boxes, scores, calib, image_shape)
+        detections = kitti.Detections.project(boxes, scores, frame.calib, frame.image_shape)
         timing["postprocess"] = time.perf_counter() - t
         return detections
-
-    def detect_frame(self, data, frame_id, score_threshold=None, timing=None, counts=None):
-        """One frame of a kitti.Dataset, read, FOV-cropped and detected: (kitti.Detections, the FOV points)."""
-        from kitti.io import finite_points
-        timing = {} if timing is None else timing
-        t = time.perf_counter()
-        calib, shape = data.calib(frame_id), data.image_shape(frame_id)
-        points = finite_points(data.velodyne(frame_id), f"frame {frame_id}")
-        timing["load"] = time.perf_counter() - t
-        return self.detect_cloud(points, calib, shape, score_threshold, timing, counts)
-
-    def detect_cloud(self, points, calib, image_shape, score_threshold=None, timing=None, counts=None):
-        """A whole Velodyne cloud, cropped to the camera's view and detected: (kitti.Detections, the FOV points)."""
-        import kitti
-        timing = {} if timing is None else timing
-        t = time.perf_counter()
-        points = points[kitti.fov_mask(points, calib, image_shape)]
-        timing["fov"] = time.perf_counter() - t
-        return self.detect_points(points, calib, image_shape, score_threshold, timing, counts), points
 
 
 def main(argv=None):
@@ -107,6 +87,7 @@ def main(argv=None):
     p.add_argument("--precision", choices=PRECISIONS, default="auto", help=f"compute precision; {PRECISION_AUTO}")
     args = p.parse_args(argv)
     import kitti
+    from kitti.frame import read_frame
     from kitti.runs import ResultLog, file_stamp
     from .config import load_config, weights_config
     try:
@@ -126,7 +107,7 @@ def main(argv=None):
     try:
         for frame_id in ids:
             timing, counts = {}, {}
-            detections, _ = detector.detect_frame(data, frame_id, args.score_threshold, timing, counts)
+            detections = detector.detect(read_frame(data, frame_id, timing=timing), args.score_threshold, timing, counts)
             objects = detections.objects()
             kitti.write_labels(out / f"{frame_id}.txt", objects)
             log.finished(frame_id)
