@@ -106,7 +106,8 @@ def bad(tmp_path_factory):
     (root / "threshold.json").write_text('{"base": "small", "inference": {"score_threshold": "0.9"}}')
     (root / "high.json").write_text('{"base": "small", "inference": {"score_threshold": 9.5}}')
     (root / "loss.json").write_text('{"base": "small", "loss": {"classification": "focall"}}')
-    whole = json.loads((REPO / "voxelnet_keras" / "configs" / "paper.json").read_text())
+    from voxelnet_keras.config import load_config
+    whole = load_config("paper")
     whole["train"]["batch_size"] = [2]                  # a whole config (as a run writes) with a list for a number
     (root / "whole.json").write_text(json.dumps(whole))
     (root / "broken.json").write_text('{"base": "small", ')

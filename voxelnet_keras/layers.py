@@ -29,8 +29,6 @@ class BatchNorm(layers.Layer):
 
     def __init__(self, momentum=0.99, epsilon=1e-3, inference_statistics="frame", **kwargs):
         super().__init__(**kwargs)
-        if inference_statistics not in ("frame", "moving"):
-            raise ValueError(f"BatchNorm statistics at inference are 'frame' or 'moving', not {inference_statistics!r}")
         self.momentum, self.epsilon, self.inference_statistics = momentum, epsilon, inference_statistics
 
     def build(self, input_shape):

@@ -47,8 +47,6 @@ class MiddleLayers(layers.Layer):
 
     def __init__(self, channels, grid, bn_statistics="frame", mode="sparse", **kwargs):
         super().__init__(**kwargs)
-        if mode not in ("dense", "sparse"):
-            raise ValueError(f"middle layers are 'dense' or 'sparse', not {mode!r}")
         self.mode = mode
         self.first = SparseConv3DBNReLU(channels[0], grid, bn_statistics=bn_statistics)
         self.rest = [ConvBNReLU(channels[1], (1, 1, 1), (0, 1, 1), bn_statistics),

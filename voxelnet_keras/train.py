@@ -19,7 +19,7 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
-from .config import PRECISIONS, check_batchnorm, load_config, training_precision
+from .config import PRECISIONS, load_config, training_precision
 
 HISTORY_FIELDS = ["epoch", "steps", "loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_cls_loss",
                   "val_reg_loss", "val_pos_score", "val_neg_above", "val_boxes_per_frame", "val_bev_ap", "lr", "grad_norm",
@@ -136,7 +136,6 @@ def main(argv=None):
 
     try:            # everything is checked before anything is written to --out, and before TensorFlow loads
         config = load_config(args.config)
-        check_batchnorm(config)
         precision = training_precision(config, args.precision)
         source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
         ids = check_frames(source.data, args.split)

@@ -3,16 +3,12 @@ import numpy as np
 
 from .config import grid_shape, range_min, voxel_size
 
-# What `voxel_offsets` may name: each adds a point's (dx, dy, dz) from its voxel's point mean
-# (VoxelNet 2.1.1) or from the voxel's centre (PointPillars' x_p, y_p; where in its voxel a point lies).
-OFFSETS = ("mean", "centre")
+# `voxel_offsets` (config_keys: "mean", "centre"): each adds a point's (dx, dy, dz) from its voxel's point
+# mean (VoxelNet 2.1.1) or from the voxel's centre (PointPillars' x_p, y_p; where in its voxel a point lies).
 
 
 def point_features(config):
     """Width of a point's VFE input: x, y, z, r, then three per entry of `voxel_offsets`."""
-    unknown = [o for o in offsets_of(config) if o not in OFFSETS]
-    if unknown:
-        raise ValueError(f"config '{config['name']}': voxel_offsets {unknown} unknown; each is one of {list(OFFSETS)}")
     return 4 + 3 * len(offsets_of(config))
 
 
