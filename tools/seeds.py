@@ -26,6 +26,7 @@ from kitti.cli import command_parser, fail
 from kitti.eval import (PAPER, PAPER_DONTCARE_OVERLAP, average_precision, evaluate_frames, flatten, load_folders,
                         precision_curves, score_separation, too_hard_for)
 from kitti.io import write_text_atomic
+from voxelnet_keras.config import PRECISIONS
 
 CANDIDATE_SCORE = 0.05          # predicted boxes kept for choosing the threshold and for the AUROC
 THRESHOLD_STEP = 0.01           # the grid the threshold is chosen on
@@ -134,7 +135,7 @@ def measure_seed(args, seed):
     weights = folder / "voxelnet.weights.h5"
     run("voxelnet_keras.train", "--config", args.config, "--data-root", args.data_root, "--split", args.train_split,
         "--val-split", args.val_split, "--val-every", args.val_every, "--val-frames", args.val_frames,
-        "--out", folder, "--seed", seed)
+        "--out", folder, "--seed", seed, "--precision", args.precision)
     labels = Path(args.data_root) / "training" / "label_2"
     loaded = {}
     inference = [] if args.inference_config is None else ["--config", args.inference_config]
@@ -143,7 +144,7 @@ def measure_seed(args, seed):
         predicted = folder / f"candidates_{split}{tag}"
         if not (predicted / "done").is_file():
             run("voxelnet_keras.predict", "--weights", weights, *inference, "--data-root", args.data_root,
-                "--split", split, "--out", predicted, "--score-threshold", CANDIDATE_SCORE)
+                "--split", split, "--out", predicted, "--score-threshold", CANDIDATE_SCORE, "--precision", args.precision)
             (predicted / "done").touch()
         _, gts, dets = load_folders(labels, predicted, split)
         loaded[split] = (gts, dets)
@@ -173,6 +174,8 @@ def main(argv=None):
     p.add_argument("--test-split", default="test", help="the split every figure comes from")
     p.add_argument("--inference-config", help="predict with this config's inference settings (box voting, "
                    "BatchNorm) on --config's trained weights: a recipe that differs from --config in inference only")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="training and prediction precision (fp32 to compare seeds across CPUs; auto: kitti.hardware's rule)")
     p.add_argument("--val-every", type=int, default=5, help="validate during training after every N-th epoch")
     p.add_argument("--val-frames", type=int, default=30, help="frames of those validations (the last: all)")
     args = p.parse_args(argv)
