@@ -6,7 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .cli import fail
 from .io import write_text_atomic
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,7 +27,7 @@ def code_commit(repo=REPO):
 def prepare_run_dir(out, settings, overwrite, reset, free=()):
     """Make `out` the folder of a run with these settings; `reset(out)` clears a run with other
     settings when `overwrite` is given; keys in `free` (a run's length) may change on a resume.
-    Writes run.json (settings + commit); returns `out`."""
+    Writes run.json (settings + commit); returns `out`. Another run's folder without `overwrite`: ValueError."""
     out = Path(out)
     path = out / "run.json"
     commit = code_commit()
@@ -38,8 +37,8 @@ def prepare_run_dir(out, settings, overwrite, reset, free=()):
         compared = lambda record: {k: v for k, v in record.items() if k not in free}
         if compared(old) != compared(json.loads(json.dumps(settings))):
             if not overwrite:
-                fail(f"{out} holds a run with other settings ({path}); use another --out, "
-                     "or --overwrite to start afresh")
+                raise ValueError(f"{out} holds a run with other settings ({path}); use another --out, "
+                                 "or --overwrite to start afresh")
             reset(out)
         elif old_commit != commit:
             print(f"warning: {out} was run with the code at commit {old_commit}; it continues with {commit}",

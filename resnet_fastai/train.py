@@ -240,7 +240,10 @@ def main(argv=None):
     out = Path(args.out)
     start_processes()                                  # torch.distributed, when launched on several
     if is_rank0():
-        prepare_out(out, args)
+        try:
+            prepare_out(out, args)
+        except ValueError as err:
+            fail(err)
     broadcast_from_rank0(None)                          # the others wait for the run folder
     set_seed(args.seed, reproducible=args.reproducible)
     dls = dataloaders(crops, bs=args.batch_size, seed=args.seed, presize=args.presize, size=args.size, num_workers=args.workers)

@@ -5,6 +5,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from kitti.io import save_figure_atomic
+from .history import LOSSES
 
 
 def _series(history, key):
@@ -17,7 +18,7 @@ def plot_history(history, path):
     """Fig. 3.1 (training and validation loss) and the validation split's moderate BEV AP."""
     fig, axes = plt.subplots(1, 3, figsize=(15, 3.5))
     for ax, prefix, title in ((axes[0], "", "training"), (axes[1], "val_", "validation")):
-        for key in ("loss", "cls_loss", "reg_loss"):
+        for key in LOSSES:
             epochs, values = _series(history, prefix + key)
             if values:
                 ax.plot(epochs, values, marker="." if prefix else None, label=key)

@@ -10,6 +10,7 @@ epoch, or a step checkpoint inside one (the epoch's seeded order then skips the 
 import json
 import os
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,12 +21,7 @@ from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, p
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 from .config import PRECISIONS, load_config, training_precision
-
-HISTORY_FIELDS = ["epoch", "steps", "loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_cls_loss",
-                  "val_reg_loss", "val_pos_score", "val_neg_above", "val_boxes_per_frame", "val_bev_ap", "lr", "grad_norm",
-                  "seconds"]
-TENSORBOARD_KEYS = {"loss", "cls_loss", "reg_loss", "pos_score", "neg_above", "val_loss", "val_boxes_per_frame",
-                    "val_bev_ap", "grad_norm"}
+from .history import COLUMNS, TENSORBOARD
 
 
 def parse_args(argv=None):
@@ -97,11 +93,11 @@ def batch_plan(train_cfg, batch_size, accum_steps, replicas=1):
     micro-batches (default: micro-batches of one frame)."""
     effective = batch_size or train_cfg["batch_size"]
     if effective % replicas:
-        fail(f"--batch-size {effective} is not a multiple of the {replicas} replicas")
+        raise ValueError(f"--batch-size {effective} is not a multiple of the {replicas} replicas")
     per_replica = effective // replicas
     accum = accum_steps or per_replica
     if per_replica % accum:
-        fail(f"--batch-size {effective} over {replicas} replica(s) is not a multiple of --accum-steps {accum}")
+        raise ValueError(f"--batch-size {effective} over {replicas} replica(s) is not a multiple of --accum-steps {accum}")
     return per_replica // accum, accum
 
 
@@ -150,7 +146,7 @@ def main(argv=None):
 
     from .distribute import is_chief, make_strategy, worker
     from .precision import set_precision
-    from .trainer import Trainer
+    from .trainer import LossNotFinite, Trainer, TrainPlan
 
     precision = set_precision(precision)
     try:
@@ -160,21 +156,30 @@ def main(argv=None):
     chief, (worker_index, _) = is_chief(strategy), worker(strategy)
     train_cfg = config["train"]
     epochs = args.epochs or train_cfg["epochs"]
-    micro, accum = batch_plan(train_cfg, args.batch_size, args.accum_steps, strategy.num_replicas_in_sync)
-    record = {"config": config, "data_root": str(Path(args.data_root).resolve()), "split": args.split,
-              "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum,
-              "replicas": strategy.num_replicas_in_sync, "augment": not args.no_augment, "precision": precision,
-              "seed": args.seed, "epochs": epochs}
-    # the chief writes the run folder; another worker keeps its (never kept) checkpoints beside it
-    out = (prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree, free=("epochs",)) if chief
-           else Path(args.out))
+    try:
+        micro, accum = batch_plan(train_cfg, args.batch_size, args.accum_steps, strategy.num_replicas_in_sync)
+        record = {"config": config, "data_root": str(Path(args.data_root).resolve()), "split": args.split,
+                  "val_split": args.val_split, "micro_batch": micro, "accum_steps": accum,
+                  "replicas": strategy.num_replicas_in_sync, "augment": not args.no_augment, "precision": precision,
+                  "seed": args.seed, "epochs": epochs}
+        # the chief writes the run folder; another worker keeps its (never kept) checkpoints beside it
+        out = (prepare_run_dir(args.out, record, args.overwrite, reset=shutil.rmtree, free=("epochs",)) if chief
+               else Path(args.out))
+    except ValueError as err:
+        fail(err)
     if chief:
         write_text_atomic(out / "config.json", json.dumps(config, indent=2))
     keras.utils.set_random_seed(args.seed)
-    trainer = Trainer(config, strategy, precision, micro, accum, args.seed,
-                      out / ("checkpoints" if chief else f".checkpoints-worker{worker_index}"), args.checkpoint_every,
-                      resume_from=out / "checkpoints")     # every worker resumes from the chief's
-    run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chief)
+    plan = TrainPlan(precision, micro, accum, args.seed, checkpoint_every=args.checkpoint_every,
+                     checkpoints=out / ("checkpoints" if chief else f".checkpoints-worker{worker_index}"))
+    trainer = Trainer(config, strategy, plan)
+    if where := trainer.resume(out / "checkpoints"):        # every worker resumes from the chief's
+        print(f"resuming {out} {where}")
+    try:
+        run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chief)
+    except LossNotFinite as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(1)
     if not chief:
         shutil.rmtree(trainer.manager.directory, ignore_errors=True)
     # the same on every worker when the replicas are in sync
@@ -214,10 +219,10 @@ def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chi
                   f" moderate BEV AP {row['val_bev_ap']:.2f}")
         history.append(row)
         with writer.as_default():
-            for key in TENSORBOARD_KEYS & row.keys():
+            for key in TENSORBOARD & row.keys():
                 tf.summary.scalar(key, row[key], step=epoch)
         if chief:
-            write_csv_atomic(out / "history.csv", history, HISTORY_FIELDS)
+            write_csv_atomic(out / "history.csv", history, COLUMNS)
             plot_history(history, out / "loss.png")
         trainer.end_epoch(epoch)
 

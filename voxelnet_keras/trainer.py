@@ -9,8 +9,8 @@ accumulators, the effective batch staying --batch-size for any number of replica
 import contextlib
 import dataclasses
 import math
-import sys
 import time
+from pathlib import Path
 
 import keras
 import numpy as np
@@ -20,11 +20,28 @@ from kitti.eval import evaluate_frames
 
 from .backend import tf
 from .data import epoch_order, tf_dataset
+from .history import LOSSES, SCORES, VALIDATION
 from .loss import voxelnet_loss
 from .model import build_model
 from .postprocess import detect
 
 CHECKPOINT_SECONDS = 15 * 60      # default step-checkpoint interval: what a Colab disconnect may cost
+
+
+class LossNotFinite(FloatingPointError):
+    """The loss became NaN or infinite: the run stops, its last good checkpoint kept."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainPlan:
+    """How a run trains besides its config: the precision, each replica's micro-batch and how many
+    micro-batches one optimizer step sums, the seed, and this worker's checkpoints."""
+    precision: str              # fp32, bf16 or fp16 (auto resolved)
+    micro: int                  # frames a replica computes at once
+    accum: int                  # micro-batches summed into one optimizer step
+    seed: int
+    checkpoints: Path           # this worker's checkpoint folder
+    checkpoint_every: int = 0   # optimizer steps between step checkpoints (0: every CHECKPOINT_SECONDS)
 
 @dataclasses.dataclass
 class EpochSums:
@@ -45,9 +62,7 @@ class EpochSums:
         return np.concatenate([self.losses, self.counts, [self.grad_norm, self.optimizer_steps, self.seconds]])
 
     def row(self, micro_batches):
-        pos_score, neg_above = score_summary(self.counts)
-        return {"loss": self.losses[0] / micro_batches, "cls_loss": self.losses[1] / micro_batches,
-                "reg_loss": self.losses[2] / micro_batches, "pos_score": pos_score, "neg_above": neg_above,
+        return {**dict(zip(LOSSES, self.losses / micro_batches)), **dict(zip(SCORES, score_summary(self.counts))),
                 "grad_norm": self.grad_norm / max(self.optimizer_steps, 1), "seconds": round(self.seconds, 1)}
 
 
@@ -96,21 +111,20 @@ def averaged_weights(model, optimizer, ema):
 
 
 class Trainer:
-    def __init__(self, config, strategy, precision, micro, accum, seed, checkpoints, checkpoint_every, resume_from):
-        """`checkpoints`: this worker's checkpoint folder; `resume_from`: the folder every worker
-        resumes from (the chief's); `checkpoint_every`: optimizer steps between step checkpoints
-        (0: every CHECKPOINT_SECONDS)."""
-        self.config, self.strategy, self.precision, self.micro, self.accum, self.seed = (
-            config, strategy, precision, micro, accum, seed)
+    def __init__(self, config, strategy, plan):
+        """A model and optimizer built for `config` under `strategy`, trained as `plan` says; resume()
+        then restores a run's last checkpoint, if it has one."""
+        self.config, self.strategy = config, strategy
+        self.precision, self.micro, self.accum, self.seed = plan.precision, plan.micro, plan.accum, plan.seed
         self.replicas = strategy.num_replicas_in_sync
         from .distribute import worker
         self.worker_index, self.workers = worker(strategy)
         self.ema = config["train"]["ema_decay"] is not None
         self.threshold = config["inference"]["score_threshold"]
         with strategy.scope():
-            self.model = build_model(config, batch_size=micro)
+            self.model = build_model(config, batch_size=plan.micro)
             self.optimizer = make_optimizer(config["train"])
-            if precision == "fp16":
+            if plan.precision == "fp16":
                 self.optimizer = keras.optimizers.LossScaleOptimizer(self.optimizer)
             self.optimizer.build(self.model.trainable_variables)
             self.done = tf.Variable(0, dtype=tf.int64, name="epochs_done")
@@ -124,17 +138,22 @@ class Trainer:
                                  for v in self.model.trainable_variables]
         # Keras 3's model object gives tf.train.Checkpoint its trainable variables only: BatchNorm's moving
         # averages are listed explicitly, or a resumed run would restart them.
-        checkpoint = tf.train.Checkpoint(model=self.model, statistics=[v.value for v in self.model.non_trainable_weights],
-                                         optimizer=self.optimizer, epochs_done=self.done, in_epoch=self.in_epoch,
-                                         partial=self.partial)
-        self.manager = tf.train.CheckpointManager(checkpoint, checkpoints, max_to_keep=2)
-        self.checkpoint_every, self.since_save, self.last_save = checkpoint_every, 0, time.perf_counter()
-        restore = tf.train.latest_checkpoint(str(resume_from))
-        if restore:
-            checkpoint.restore(restore).expect_partial()
-            where = f", step {int(self.in_epoch.numpy())} of epoch {self.epochs_done + 1}" if int(self.in_epoch.numpy()) else ""
-            print(f"resuming {resume_from.parent} after epoch {self.epochs_done}{where}")
+        self.checkpoint = tf.train.Checkpoint(model=self.model, optimizer=self.optimizer, epochs_done=self.done,
+                                              statistics=[v.value for v in self.model.non_trainable_weights],
+                                              in_epoch=self.in_epoch, partial=self.partial)
+        self.manager = tf.train.CheckpointManager(self.checkpoint, plan.checkpoints, max_to_keep=2)
+        self.checkpoint_every, self.since_save, self.last_save = plan.checkpoint_every, 0, time.perf_counter()
         self._val_frames = {}
+
+    def resume(self, checkpoints):
+        """The latest checkpoint in `checkpoints` (every worker resumes from the chief's) restored:
+        where the run stands then ("after epoch 3, step 20 of epoch 4"), or None without one."""
+        latest = tf.train.latest_checkpoint(str(checkpoints))
+        if not latest:
+            return None
+        self.checkpoint.restore(latest).expect_partial()
+        step = int(self.in_epoch.numpy())
+        return f"after epoch {self.epochs_done}" + (f", step {step} of epoch {self.epochs_done + 1}" if step else "")
 
     @property
     def epochs_done(self):
@@ -186,8 +205,8 @@ class Trainer:
         for step, batch in enumerate(batches, skip + 1):
             losses, counts = (t.numpy() for t in self.accumulate(batch, frozen))
             if not np.all(np.isfinite(losses)):
-                sys.exit(f"error: the loss became {losses[0]} at epoch {epoch}, step {step}; training stopped. "
-                         f"The last good checkpoint ({self.manager.latest_checkpoint or 'none yet'}) is kept.")
+                raise LossNotFinite(f"the loss became {losses[0]} at epoch {epoch}, step {step}; training stopped. "
+                                    f"The last good checkpoint ({self.manager.latest_checkpoint or 'none yet'}) is kept.")
             sums.losses += losses
             sums.counts += counts
             pending += 1
@@ -249,5 +268,4 @@ class Trainer:
         val = np.mean(losses, 0)
         pos_score, neg_above = score_summary(counts)
         ap = evaluate_frames([self._val_frames[f][2] for f in ids], detections, "paper")["r11"]["All"]["bev"][1]
-        return {"val_loss": val[0], "val_cls_loss": val[1], "val_reg_loss": val[2], "val_pos_score": pos_score,
-                "val_neg_above": neg_above, "val_boxes_per_frame": float(np.mean(boxes)), "val_bev_ap": ap}
+        return dict(zip(VALIDATION, (*val, pos_score, neg_above, float(np.mean(boxes)), ap)))
