@@ -7,9 +7,20 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = Path(os.environ.get("KITTI_SAMPLE", REPO.parent / "shared" / "kitti_sample"))
-# Fixtures that train a model in a subprocess: every test that uses one is `slow` (python -m pytest
-# -m "not slow" is the quick subset to run while working; CI runs everything).
-TRAINING_FIXTURES = {"small_run", "sample_classifier", "trained_run", "one_device_run", "fused", "weights", "fitted"}
+
+
+def trains(fixture):
+    """Under @pytest.fixture: the fixture trains a model in a subprocess, so every test that uses it,
+    itself or through another fixture, is `slow` (python -m pytest -m "not slow" is the quick subset
+    to run while working; CI runs everything)."""
+    fixture.trains_a_model = True
+    return fixture
+
+
+def uses_a_training_fixture(item):
+    closure = getattr(item, "_fixtureinfo", None)
+    return closure is not None and any(getattr(d.func, "trains_a_model", False)
+                                       for defs in closure.name2fixturedefs.values() for d in defs)
 
 
 def native_bf16():
@@ -29,7 +40,7 @@ LONGEST_FILES_FIRST = ("test_fused_system.py", "test_notebooks.py", "test_fusion
 
 def pytest_collection_modifyitems(items):
     for item in items:
-        if TRAINING_FIXTURES & set(getattr(item, "fixturenames", ())) or item.get_closest_marker("long"):
+        if uses_a_training_fixture(item) or item.get_closest_marker("long"):
             item.add_marker(pytest.mark.slow)
     rank = {name: k for k, name in enumerate(LONGEST_FILES_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))       # stable: the rest keep their order
@@ -94,6 +105,7 @@ def fusion_cli(*args):
 
 
 @pytest.fixture(scope="session")
+@trains
 def small_run(sample_root, tmp_path_factory):
     """The `small` VoxelNet trained for 8 epochs on the six real sample frames."""
     out = tmp_path_factory.mktemp("voxelnet") / "run"
@@ -105,6 +117,7 @@ def small_run(sample_root, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+@trains
 def sample_classifier(sample_root, tmp_path_factory):
     """A ResNet-18 (random start) trained on the crops of the six sample frames."""
     crops = tmp_path_factory.mktemp("sample_crops")

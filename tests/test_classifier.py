@@ -11,7 +11,7 @@ import kitti
 from kitti.geometry import crop_box
 from resnet_fastai.crops import balance, collect, make_crops
 from resnet_fastai.metrics import classification_metrics
-from conftest import native_bf16
+from conftest import native_bf16, trains
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -80,6 +80,7 @@ def test_dataloaders_carry_exactly_the_presizing_transforms(digits_folder):
 
 
 @pytest.fixture(scope="module")
+@trains
 def trained_run(digits_folder, tmp_path_factory):
     out = tmp_path_factory.mktemp("resnet_run")
     cmd = [sys.executable, "-m", "resnet_fastai.train", "--crops", str(digits_folder), "--out", str(out),

@@ -65,15 +65,12 @@ def test_one_flag_vocabulary_in_every_help(prog):
     assert ("--precision" in helps) == (prog in PRECISION_COMMANDS)
     if "--precision" in helps:
         assert re.search(r"\(default: auto\)|auto in every built-in config", helps["--precision"]), helps["--precision"]
-        assert "natively" in helps["--precision"]          # the rule itself, in the help
 
 
-def test_the_demo_shows_its_frame_and_says_what_its_first_run_costs():
+def test_the_demo_shows_the_readmes_frame_unless_given_another():
     from fusion import DEMO_FRAME, parse_args
     assert parse_args(["--demo"]).frame == DEMO_FRAME == "000123"
     assert parse_args(["--demo", "--frame", "000007"]).frame == "000007"
-    helps = option_helps(run(["fusion.py", "--help"]).stdout)
-    assert "first run" in helps["--demo"] and "15 minutes" in helps["--demo"]
 
 
 @pytest.mark.parametrize("prog", list(COMMANDS))

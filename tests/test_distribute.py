@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import REPO, run_module
+from conftest import REPO, run_module, trains
 from voxelnet_keras.data import epoch_order
 
 
@@ -39,6 +39,7 @@ def train_args(sample_root, split, out, *extra):
 
 
 @pytest.fixture(scope="module")
+@trains
 def one_device_run(sample_root, two_frames, tmp_path_factory):
     """The reference: one device accumulating the two frames into one SGD step."""
     out = tmp_path_factory.mktemp("one") / "run"

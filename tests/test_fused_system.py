@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from conftest import fusion_cli, run_module
+from conftest import fusion_cli, run_module, trains
 
 # A ResNet-18 from scratch that fits the nine crops of the six frames. Seed 10 puts the 22-px car
 # of 000001 (not moderate) in the 20% validation split; the default seed would hold out the
@@ -15,6 +15,7 @@ FITTED_CLASSIFIER = ["--arch", "resnet18", "--no-pretrained", "--stage1-epochs",
 
 
 @pytest.fixture(scope="module")
+@trains
 def fitted(sample_root, tmp_path_factory):
     """Both networks fitted to the six sample frames: the `demo_fit` VoxelNet (the demo's: small
     grid, Adam, each frame's BatchNorm statistics, for fitting few frames; 300 steps) and a

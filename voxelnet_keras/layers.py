@@ -122,12 +122,14 @@ class BatchNorm(layers.Layer):
         """TensorFlow's fused kernel; with `training`, its own statistics: the mean and the (biased)
         variance (the kernel returns the unbiased one)."""
         gamma, beta = tf.cast(self.gamma, tf.float32), tf.cast(self.beta, tf.float32)
+        given = tf.constant([], tf.float32)         # the kernel's own statistics, in training
+        y, mean, var, *_ = tf.raw_ops.FusedBatchNormV3(
+            x=flat, scale=gamma, offset=beta, mean=given if training else tf.cast(mean, tf.float32),
+            variance=given if training else tf.cast(var, tf.float32), epsilon=self.epsilon, is_training=training)
         if training:
-            y, mean, var = tf.compat.v1.nn.fused_batch_norm(flat, gamma, beta, epsilon=self.epsilon, is_training=True)
             n = tf.cast(tf.shape(flat)[2], tf.float32)
             return y, mean, var * (n - 1) / tf.maximum(n, 2.0)
-        return tf.compat.v1.nn.fused_batch_norm(flat, gamma, beta, tf.cast(mean, tf.float32), tf.cast(var, tf.float32),
-                                                epsilon=self.epsilon, is_training=False)
+        return y, mean, var
 
 
 class VFE(layers.Layer):
