@@ -1,4 +1,5 @@
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -96,6 +97,18 @@ def run_module(*args, timeout=900):
     env = dict(os.environ, TF_CPP_MIN_LOG_LEVEL="2")
     return subprocess.run([sys.executable, "-m", *args], cwd=REPO, capture_output=True, text=True,
                           timeout=timeout, env=env)
+
+
+# What TensorFlow's C++ side writes to stderr as it starts, whatever TF_CPP_MIN_LOG_LEVEL says, on some
+# CPUs and builds (the oneDNN notice on AVX-512 CPUs, a CUDA build's cuInit failure without a GPU):
+# its own lines, not the command's.
+TENSORFLOW_LOG = re.compile(r"[IWEF]\d{4} [\d:.]+ +\d+ \S+:\d+\] |WARNING: All log messages before "
+                            r"absl::InitializeLog\(\)|=== Source Location Trace: ===|external/\S+:\d+$")
+
+
+def stderr_lines(proc):
+    """The command's own lines on stderr."""
+    return [line for line in proc.stderr.strip().splitlines() if line.strip() and not TENSORFLOW_LOG.match(line)]
 
 
 def fusion_cli(*args):

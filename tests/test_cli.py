@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import stderr_lines
+
 REPO = Path(__file__).resolve().parents[1]
 COMMANDS = {"python fusion.py": ["fusion.py"], "python paper_tables.py": ["paper_tables.py"],
             "python -m tools.gpu_check": ["-m", "tools.gpu_check"],
@@ -77,7 +79,7 @@ def test_the_demo_shows_the_readmes_frame_unless_given_another():
 def test_a_usage_error_is_one_line_and_exit_2(prog):
     proc = run([*COMMANDS[prog], "--no-such-option"])
     assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
+    lines = stderr_lines(proc)
     assert len(lines) == 1 and lines[0].startswith("error: ") and f"`{prog} --help`" in lines[0], proc.stderr
 
 
@@ -85,11 +87,11 @@ def test_a_usage_error_is_one_line_and_exit_2(prog):
                                           (["--frame", "000001", "--eval"], "give --split")])
 def test_fusion_refuses_options_that_cannot_go_together(args, needle):
     proc = run(["fusion.py", *args])
-    assert proc.returncode == 2 and needle in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert proc.returncode == 2 and needle in proc.stderr and len(stderr_lines(proc)) == 1
 
 
 def _one_line_exit_2(proc, needle):
-    lines = proc.stderr.strip().splitlines()
+    lines = stderr_lines(proc)
     assert proc.returncode == 2, (proc.returncode, proc.stderr[-1500:])
     assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], proc.stderr[-1500:]
 

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import kitti
-from conftest import fusion_cli
+from kitti.hardware import cpu_precision
+from conftest import fusion_cli, stderr_lines
 from kitti.frame import Frame, read_frame
 from late_fusion import FusedFrame, crops_to_classify
 
@@ -107,7 +108,7 @@ def test_one_frame_writes_pictures_and_table(small_run, sample_classifier, sampl
         assert (tmp_path / name).is_file()
     timing = json.loads((tmp_path / "timing.json").read_text())
     assert set(timing["ms"]) >= {"load", "voxelize", "network", "classify", "total"}
-    assert timing["precision"] == "fp32"                 # auto on a CPU, for both networks
+    assert timing["precision"] == cpu_precision()        # auto on a CPU, for both networks
     # Timing a run leaves the project's benchmark report alone (tools.benchmarks files results).
     assert report == (REPO / "docs" / "benchmarks.md").read_bytes()
     assert not (REPO / "docs" / "benchmarks" / "fusion_fp32.json").exists()
@@ -157,7 +158,7 @@ def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tm
         args += ["--device", "cuda"]
     proc = fusion_cli(*args)
     assert proc.returncode == 2, proc.stderr[-2000:]
-    lines = proc.stderr.strip().splitlines()
+    lines = stderr_lines(proc)
     assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
 
@@ -201,7 +202,7 @@ def test_paper_tables_refuse_an_unfinished_run(small_run, sample_classifier, sam
             "--data-root", str(sample_root), "--split", "sample", "--out", str(tmp_path / "tables")]
     proc = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 2 and "has 2 of 8 epochs" in proc.stderr and "--partial" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    assert len(stderr_lines(proc)) == 1
 
 
 @pytest.mark.long

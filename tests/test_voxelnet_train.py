@@ -64,12 +64,14 @@ def test_vfe_runs_in_float32_under_bf16(sample):
 
 
 def test_validation_and_inference_use_the_same_batchnorm_statistics(small_run, sample_root):
-    """The last epoch's val_loss, recomputed from the saved weights as the Detector runs them."""
+    """The last epoch's val_loss, recomputed from the saved weights as the Detector runs them (in the
+    precision the run trained and validated in: bf16 where the CPU has it)."""
     from voxelnet_keras.data import FrameSource, tf_dataset
     from voxelnet_keras.loss import voxelnet_loss
     from voxelnet_keras.predict import Detector
     config = json.loads((small_run / "config.json").read_text())
-    detector = Detector(config, small_run / "voxelnet.weights.h5")
+    precision = json.loads((small_run / "run.json").read_text())["precision"]
+    detector = Detector(config, small_run / "voxelnet.weights.h5", precision)
     source = FrameSource(sample_root, config)
     losses = []
     for batch in tf_dataset(source, source.data.ids("sample"), 1):
