@@ -214,7 +214,7 @@ def test_gpu_check_script_runs_with_tiny_sizes_on_the_cpu(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(out.read_text())
     assert result["voxelnet"]["device"] == "cpu" and result["voxelnet"]["ms_per_step"] > 0
-    assert result["voxelnet"]["precision"] == "fp32" and result["classifier"]["precision"] == "fp32"
+    assert result["voxelnet"]["precision"] == result["classifier"]["precision"] == cpu_precision()   # auto on a CPU
     assert result["classifier"]["seconds_two_epochs_with_lr_find"] > 0
 
 
