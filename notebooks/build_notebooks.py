@@ -98,7 +98,7 @@ def notebooks(repo_url):
     setup = setup_cell(repo_url)
     return {
     "00_demo.ipynb": [
-        "# 0. The demo\nNo KITTI and no weights: `fusion.py --demo` writes synthetic KITTI, trains a small VoxelNet and a ResNet-18 on it (the first time 9-35 minutes on the 2-core CPUs measured, by their kind: docs/performance.md; a GPU runtime is not needed), caches them on Drive and fuses frame 000123. Later runs take seconds.",
+        "# 0. The demo\nNo KITTI and no weights: `fusion.py --demo` writes synthetic KITTI, trains a small VoxelNet and a ResNet-18 on it (the first time 5-35 minutes on the 2-core CPUs measured, by their kind: docs/performance.md; a GPU runtime is not needed), caches them on Drive and fuses frame 000123. Later runs take seconds.",
         setup, params_cell(needs_kitti=False),
         '''CACHE = os.path.join(WORK, "demo")     # on Drive: the trained demo survives the VM
 if SMOKE:   # the smoke test's own small runs (notebooks 01-03) stand in for the demo's 15-minute training
