@@ -42,7 +42,7 @@ def nearest_axis(boxes):
     return turned
 
 
-def _first_per_anchor(a, score):
+def first_per_anchor(a, score):
     """Indices into the pairs: for each anchor that appears in `a`, its pair of highest `score`."""
     order = np.lexsort((-score, a))
     return order[np.r_[True, a[order][1:] != a[order][:-1]]] if len(order) else order
@@ -102,7 +102,7 @@ def assign_targets(anchors, boxes, ignored, config):
     np.maximum.at(best_any, a, iou)
     labels[best_any >= t["negative_iou"]] = IGNORE
     pos_iou = np.where(ignored[b], -1.0, iou)
-    first = _first_per_anchor(a, pos_iou)              # per anchor, its best positive box
+    first = first_per_anchor(a, pos_iou)              # per anchor, its best positive box
     best_box = np.full(n, -1)
     best_pos = np.full(n, -1.0)
     best_box[a[first]], best_pos[a[first]] = b[first], pos_iou[first]
@@ -111,7 +111,7 @@ def assign_targets(anchors, boxes, ignored, config):
     aligned = aligned_pairs(a, b, tied, boxes, flat)
     labels[a[tied & (ignored[b] | ~aligned)]] = IGNORE  # best anchors are never negative
     forced = aligned & ~ignored[b] & ~positive[a]       # best anchors not already positive by IoU
-    first = forced.nonzero()[0][_first_per_anchor(a[forced], iou[forced])]
+    first = forced.nonzero()[0][first_per_anchor(a[forced], iou[forced])]
     positive[a[first]] = True
     best_box[a[first]] = b[first]
     if t["inside_box_never_negative"]:
