@@ -83,7 +83,7 @@ def candidate_reach(gts, dets, classes):
 
 
 def main(argv=None):
-    from kitti.cli import command_parser, fail, out_folder
+    from kitti.cli import command_parser, fail, out_folder, positive_int
     p = command_parser("python -m tools.coverage",
                        "Per class: the positives the targets give each labelled object (by anchor size) on train "
                        "frames, and how close a run's val candidates come to val's objects (BEV IoU 0.5, 0.7).",
@@ -93,7 +93,7 @@ def main(argv=None):
     p.add_argument("--run", required=True, help="a tools.seeds seed folder holding candidates_val/")
     p.add_argument("--train-split", default="train")
     p.add_argument("--val-split", default="val")
-    p.add_argument("--train-frames", type=int, default=60, help="how many train frames the targets are counted on")
+    p.add_argument("--train-frames", type=positive_int, default=60, help="how many train frames the targets are counted on")
     p.add_argument("--out", type=out_folder, help="also write OUT/coverage.json")
     args = p.parse_args(argv)
     import kitti
