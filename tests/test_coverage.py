@@ -6,7 +6,7 @@ import pytest
 
 from kitti.io import Object3D
 from tools import coverage
-from voxelnet_keras.anchors import make_anchors
+from voxelnet_keras.anchors import anchor_sizes, make_anchors
 from voxelnet_keras.config import load_config
 from voxelnet_keras.targets import POSITIVE, assign_targets
 
@@ -38,8 +38,7 @@ def test_reach_is_each_objects_best_overlap_by_hand():
 def test_positives_sit_on_the_anchor_size_of_the_box():
     config = load_config("demo")
     anchors = make_anchors(config)
-    sizes = [(config["anchor"]["size"]["l"], config["anchor"]["size"]["w"])] + \
-        [(s["l"], s["w"]) for s in config["anchor"]["extra_sizes"]]
+    sizes = [(l, w) for l, w, _, _ in anchor_sizes(config)]
     cells = anchors[20, [8, 30, 52], 0]                          # three cells far apart, yaw 0
     boxes = np.array([[x, y, z, l, w, 1.6, 0.0] for (x, y, z), (l, w) in zip(cells[:, :3], sizes)], np.float32)
     ignored = np.zeros(len(boxes), bool)

@@ -26,7 +26,7 @@ def positives_per_box(anchors, boxes, ignored, labels, config):
     """(G,) positives each box holds and (G, sizes) the same split by anchor size: every positive
     anchor counted once, for the non-ignored box it overlaps most on the config's matching; and (G,)
     each box's best matching IoU with any anchor."""
-    from voxelnet_keras.anchors import anchor_sizes
+    from voxelnet_keras.anchors import anchor_sizes, anchors_per_cell
     from voxelnet_keras.targets import POSITIVE, anchor_box_pairs, first_per_anchor, nearest_axis
     matched = nearest_axis(boxes) if config["targets"]["iou"] == "nearest_axis" else boxes
     a, b, iou = anchor_box_pairs(anchors, matched)
@@ -37,7 +37,7 @@ def positives_per_box(anchors, boxes, ignored, labels, config):
     first = first_per_anchor(a, iou)                       # per anchor, the box it overlaps most
     yaws, sizes = len(config["anchor"]["yaws_deg"]), len(anchor_sizes(config))
     by_size = np.zeros((len(boxes), sizes), np.int64)
-    np.add.at(by_size, (b[first], a[first] % (yaws * sizes) // yaws), 1)
+    np.add.at(by_size, (b[first], a[first] % anchors_per_cell(config) // yaws), 1)
     return by_size.sum(1), by_size, best
 
 
