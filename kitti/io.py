@@ -96,7 +96,7 @@ class Object3D:
 
 def parse_label_line(text, path, line_no, need_score=False, types=None):
     fields = text.split()
-    if len(fields) < 15:
+    if not 15 <= len(fields) <= 16:
         raise KittiFormatError(path, f"{len(fields)} fields, expected 15 (16 with a score)", line_no)
     if types is not None and fields[0] not in types:
         close = difflib.get_close_matches(fields[0], types, n=1)

@@ -113,12 +113,15 @@ def test_calibration_wrong_value_count(sample_root, tmp_path):
         kitti.Calibration.from_file(path)
 
 
-def test_label_too_few_fields_and_non_numeric(tmp_path):
+def test_label_too_few_or_too_many_fields_and_non_numeric(tmp_path):
     path = tmp_path / "l.txt"
     path.write_text("Car 0.00 0 1.55 614.24 181.78 727.31 284.77 1.57 1.73 4.15 1.00 1.75 13.22 1.62\n"
                     "Car 0 0 1.5 1 2 3\n")
     with pytest.raises(kitti.KittiFormatError, match="l.txt, line 2: 7 fields, expected 15"):
         kitti.read_labels(path)
+    path.write_text("Car 0.00 0 1.55 614.24 181.78 727.31 284.77 1.57 1.73 4.15 1.00 1.75 13.22 1.62 0.9 7\n")
+    with pytest.raises(kitti.KittiFormatError, match="l.txt, line 1: 17 fields, expected 15"):     # not a silent 16
+        kitti.read_labels(path, need_score=True)
     path.write_text("Car 0.00 0 1.55 614.24 181.78 727.31 abc 1.57 1.73 4.15 1.00 1.75 13.22 1.62\n")
     with pytest.raises(kitti.KittiFormatError, match="line 1: non-numeric field 'abc'"):
         kitti.read_labels(path)
