@@ -15,6 +15,28 @@ def pick_device(name="auto"):
     return name
 
 
+def read_meta(path, archs):
+    """classifier.json (written beside the weights by training): arch, classes, presize and size, checked."""
+    try:
+        meta = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}, line {err.lineno}: not JSON ({err.msg})") from None
+    problems = []
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: expected a JSON object with arch, classes, presize and size")
+    if meta.get("arch") not in archs:
+        problems.append(f"arch {meta.get('arch')!r} is not one of {', '.join(archs)}")
+    classes = meta.get("classes")
+    if not (isinstance(classes, list) and classes and all(isinstance(c, str) for c in classes)):
+        problems.append(f"classes {classes!r} is not a list of class names")
+    for key in ("presize", "size"):
+        if not (isinstance(meta.get(key), int) and meta[key] > 0):
+            problems.append(f"{key} {meta.get(key)!r} is not a positive whole number of pixels")
+    if problems:
+        raise ValueError(f"{path}: " + "; ".join(problems))
+    return meta
+
+
 def resolve_precision(name, device):
     """"auto" (kitti.hardware's rule, as the VoxelNet side has it): bf16 on a CUDA GPU that has
     it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively, else fp32."""
@@ -72,17 +94,25 @@ class Classifier:
         path = Path(path)
         weights = path / "classifier.pth" if path.is_dir() else path
         meta_path = weights.with_name("classifier.json")
-        if not weights.is_file() or not meta_path.is_file():
-            raise FileNotFoundError(f"classifier weights {weights} (with classifier.json beside it) not found; "
-                                    "train them with `python -m resnet_fastai.train --crops CROPS --out RUN`")
-        meta = json.loads(meta_path.read_text())
+        for needed in (weights, meta_path):
+            if not needed.is_file():
+                raise FileNotFoundError(f"classifier weights {weights}: {needed} not found (training writes "
+                                        "classifier.pth and classifier.json side by side: "
+                                        "`python -m resnet_fastai.train --crops CROPS --out RUN`)")
+        meta = read_meta(meta_path, ARCHS)
         device = pick_device(device)
         model = create_vision_model(ARCHS[meta["arch"]], len(meta["classes"]), pretrained=False)
         try:
             state = torch.load(weights, map_location=device, weights_only=True)
-            model.load_state_dict(state)
         except Exception as err:  # torch raises several types for a corrupt or foreign file
-            raise ValueError(f"cannot load classifier weights {weights}: {err}") from None
+            raise ValueError(f"{weights}: not a state dict that resnet_fastai.train wrote "
+                             f"(torch.load: {type(err).__name__})") from None
+        try:
+            model.load_state_dict(state)
+        except Exception as err:  # missing keys, other shapes: another architecture or class count
+            detail = str(err).strip().splitlines()[-1].strip()[:200]       # the first mismatch torch names
+            raise ValueError(f"{weights}: does not fit the {meta['arch']} with {len(meta['classes'])} classes that "
+                             f"{meta_path.name} names ({detail})") from None
         return cls(model.to(device), meta["classes"], meta["presize"], meta["size"], precision=precision, frozen=frozen)
 
     def preprocess(self, images):

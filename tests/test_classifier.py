@@ -166,6 +166,35 @@ def test_missing_weights_are_a_clear_error(tmp_path):
         Classifier.load(tmp_path)
 
 
+def test_a_foreign_or_corrupt_classifier_run_is_named(tmp_path):
+    import torch
+    from fastai.vision.all import create_vision_model
+    from resnet_fastai import Classifier
+    from resnet_fastai.recipe import ARCHS
+    meta = {"arch": "resnet18", "classes": ["Car", "Van", "Truck", "Pedestrian", "Cyclist"], "presize": 64, "size": 48}
+    torch.save(create_vision_model(ARCHS["resnet18"], 5, pretrained=False).state_dict(), tmp_path / "classifier.pth")
+    meta_path = tmp_path / "classifier.json"
+    meta_path.write_text('{"arch": "resnet18",\n "classes": [Car]}')
+    with pytest.raises(ValueError, match=r"classifier.json, line 2: not JSON"):
+        Classifier.load(tmp_path)
+    meta_path.write_text(json.dumps({"arch": "resnet1O1", "classes": meta["classes"], "size": 0}))
+    with pytest.raises(ValueError, match=r"classifier.json: arch 'resnet1O1' is not one of resnet18.*; "
+                                         r"presize None is not .*; size 0 is not a positive"):
+        Classifier.load(tmp_path)
+    meta_path.write_text(json.dumps({**meta, "classes": meta["classes"] + ["Tram"]}))
+    with pytest.raises(ValueError, match=r"classifier.pth: does not fit the resnet18 with 6 classes that classifier.json "
+                                         r"names \(size mismatch"):
+        Classifier.load(tmp_path)
+    meta_path.write_text(json.dumps(meta))
+    assert Classifier.load(tmp_path, device="cpu").classes == meta["classes"]
+    (tmp_path / "classifier.pth").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match=r"classifier.pth: not a state dict that resnet_fastai.train wrote"):
+        Classifier.load(tmp_path)
+    meta_path.unlink()
+    with pytest.raises(FileNotFoundError, match=r"classifier.json not found"):
+        Classifier.load(tmp_path)
+
+
 def test_resnet_fastai_never_imports_tensorflow():
     code = "import resnet_fastai, resnet_fastai.train, resnet_fastai.crops, sys; assert 'tensorflow' not in sys.modules"
     assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0

@@ -329,6 +329,19 @@ def test_empty_cloud_gives_zero_detections(small_run):
         assert len(detections) == 0 and detections.lidar.shape == (0, 7) and detections.objects() == []
 
 
+def test_weights_of_another_config_or_an_unreadable_file_are_named(small_run, tmp_path):
+    from voxelnet_keras.config import load_config
+    from voxelnet_keras.predict import Detector
+    weights = small_run / "voxelnet.weights.h5"
+    with pytest.raises(ValueError, match=r"voxelnet.weights.h5 do not fit config 'demo' \(Layer '.*\): pass the config "
+                                         r"they were trained with \(--config; training writes it as config.json"):
+        Detector(load_config("demo"), weights)                   # other widths: never a model left part fresh
+    truncated = tmp_path / "cut.weights.h5"
+    truncated.write_bytes(weights.read_bytes()[:4096])          # a copy that died half-way
+    with pytest.raises(ValueError, match=r"cut.weights.h5: cannot read the file \(.*truncated"):
+        Detector(load_config("small"), truncated)
+
+
 @pytest.mark.slow
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(sample_root, tmp_path):
     # From epoch 2 the learning rate is absurd: the float32 weights overflow and the loss turns

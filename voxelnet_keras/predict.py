@@ -5,6 +5,7 @@ python -m voxelnet_keras.predict --weights W --config paper --data-root R --spli
 """
 import os
 import time
+import warnings
 from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
@@ -12,6 +13,31 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 import numpy as np
 
 STAGES = ("load", "fov", "voxelize", "network", "postprocess")
+# Keras warns, and goes on with fresh weights, where a nested layer of the model has no group in the file.
+FRESH_WEIGHTS_WARNING = "freshly-initialized weights"
+
+
+def load_weights(model, weights, config_name):
+    """The weights into the model, all of them: a file of another config (other layers, widths or
+    shapes) is an error naming both, never a model left part fresh; an unreadable file says so."""
+    with warnings.catch_warnings(record=True) as caught:          # the filters as they were, and
+        warnings.filterwarnings("always", f".*{FRESH_WEIGHTS_WARNING}", UserWarning)   # this one every time
+        try:
+            model.load_weights(weights)
+            problem = None
+        except OSError as err:                      # h5py: not an HDF5 file, truncated
+            raise ValueError(f"VoxelNet weights {weights}: cannot read the file ({str(err).splitlines()[0]})") from None
+        except Exception as err:                    # Keras: layers with no or other-shaped variables
+            lines = str(err).splitlines() or [type(err).__name__]
+            problem = next((line for line in lines if line.startswith("Layer ")), lines[0])
+    fresh = [w for w in caught if FRESH_WEIGHTS_WARNING in str(w.message)]
+    for w in caught:
+        if w not in fresh:                                            # already filtered: shown as they came
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    if problem or fresh:
+        raise ValueError(f"VoxelNet weights {weights} do not fit config {config_name!r} "
+                         f"({problem or str(fresh[0].message).split(':')[0]}): pass the config they were trained with "
+                         "(--config; training writes it as config.json beside the weights)")
 
 
 class Detector:
@@ -34,10 +60,7 @@ class Detector:
         self.config = config
         self.anchors = make_anchors(config)
         self.model = build_model(config)
-        try:
-            self.model.load_weights(weights)
-        except Exception as err:  # h5py and Keras raise many types for a bad file
-            raise ValueError(f"cannot load VoxelNet weights {weights} for config {config['name']!r}: {err}") from None
+        load_weights(self.model, weights, config["name"])
         # BatchNorm at inference follows the config's inference.batchnorm (see layers.BatchNorm)
         self.forward = tf.function(lambda inputs: self.model(inputs, training=False), reduce_retracing=True)
 
