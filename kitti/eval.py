@@ -401,8 +401,14 @@ def load_folders(gt_dir, det_dir, split=None):
         from .dataset import Dataset
         ids = Dataset(gt_dir.parent.parent, gt_dir.parent.name).ids(split)
     gts = [read_labels(gt_dir / f"{i}.txt", types=KITTI_TYPES) for i in ids]
-    dets = [read_labels(det_dir / f"{i}.txt", need_score=True) if (det_dir / f"{i}.txt").is_file() else []
-            for i in ids]
+    missing = {i for i in ids if not (det_dir / f"{i}.txt").is_file()}
+    if ids and len(missing) == len(ids):
+        raise FileNotFoundError(f"detection folder {det_dir} holds none of the {len(ids)} frames' result files "
+                                f"({ids[0]}.txt, ...): is it the --out of voxelnet_keras.predict or fusion.py?")
+    if missing:         # predict writes a file for every frame, an empty one where it found nothing
+        print(f"note: {det_dir} has no result file for {len(missing)} of the {len(ids)} frames ({min(missing)}.txt, "
+              "...): they count as frames without detections", file=sys.stderr)
+    dets = [[] if i in missing else read_labels(det_dir / f"{i}.txt", need_score=True) for i in ids]
     return ids, gts, dets
 
 

@@ -314,3 +314,18 @@ def test_eval_of_a_named_split_on_a_root_without_imagesets_takes_the_shipped_spl
           "--json", str(tmp_path / "listed.json")])
     figures = lambda name: {k: v for k, v in json.loads((tmp_path / name).read_text()).items() if k != "seconds"}
     assert figures("val.json") == figures("listed.json") and figures("val.json")["frames"] == 4
+
+
+def test_a_detection_folder_without_the_frames_results_is_an_error_and_a_partial_one_a_note(sample_root, tmp_path,
+                                                                                            capsys):
+    from kitti.eval import load_folders
+    labels = sample_root / "training" / "label_2"
+    (tmp_path / "unrelated.txt").write_text("")
+    with pytest.raises(FileNotFoundError, match=r"holds none of the 6 frames' result files \(000000.txt, ...\)"):
+        load_folders(labels, tmp_path)                  # the wrong folder: never six frames scored as empty
+    car = next(o for o in kitti.read_labels(labels / "000003.txt") if o.type == "Car")
+    kitti.write_labels(tmp_path / "000003.txt", [dataclasses.replace(car, score=0.9)])
+    kitti.write_labels(tmp_path / "000004.txt", [])     # predict's file for a frame where it found nothing
+    ids, _, dets = load_folders(labels, tmp_path)
+    assert [len(d) for d in dets] == [0, 0, 0, 1, 0, 0] and dets[3][0].score == 0.9
+    assert "has no result file for 4 of the 6 frames (000000.txt, ...)" in capsys.readouterr().err
