@@ -74,6 +74,7 @@ positive_int = _number(int, 1, None, "at least 1")                  # epochs, ba
 count = _number(int, 0, None, "0 or more")                          # counts where 0 means none or off
 probability = _number(float, 0.0, 1.0, "in [0, 1]")               # score thresholds
 positive_float = _number(float, 0.0, None, "a positive number")   # darkness gamma
+random_seed = _number(int, 0, 2**32 - 1, "in 0..2**32-1")             # numpy's and torch's seed range
 
 
 def out_folder(text):

@@ -369,7 +369,7 @@ def generate(out, frames, seed=0, progress=False, workers=None, test_frames=0, s
 
 
 def main(argv=None):
-    from .cli import command_parser, count, out_folder, positive_int
+    from .cli import command_parser, count, out_folder, positive_int, random_seed
     parser = command_parser("python -m kitti.synth",
                             "Write synthetic KITTI: ray-cast LiDAR and rendered camera images of street scenes, "
                             "with labels, calibration and split files: the last --test-frames frames are the test "
@@ -379,7 +379,7 @@ def main(argv=None):
     parser.add_argument("--out", type=out_folder, required=True, help="data root to write (KITTI layout)")
     parser.add_argument("--frames", type=positive_int, default=20, help="number of frames")
     parser.add_argument("--test-frames", type=count, help="frames of the test split (default: a third of --frames)")
-    parser.add_argument("--seed", type=int, default=0, help="seed: the same seed writes the same bytes")
+    parser.add_argument("--seed", type=random_seed, default=0, help="seed: the same seed writes the same bytes")
     parser.add_argument("--scenes", choices=sorted(SCENES), default="kitti",
                         help="kitti: KITTI's variety, test's body shapes held out (default); simple: one template "
                              "a class (the fusion demo's frames)")

@@ -116,7 +116,7 @@ def make_crops(root, split, out, per_class=1000, seed=0, progress=True, boxes="l
 
 
 def main(argv=None):
-    from kitti.cli import command_parser, out_folder, positive_int
+    from kitti.cli import command_parser, out_folder, positive_int, random_seed
     p = command_parser("python -m resnet_fastai.crops",
                        "Cut the labelled objects of the five classes out of image_2 into an ImageNet-style "
                        "folder, balanced to --per-class crops per class (paper: 1000), with Figs. 2.1 and 2.2.",
@@ -125,7 +125,7 @@ def main(argv=None):
     p.add_argument("--split", default="train", help="ImageSets name or a file of frame ids")
     p.add_argument("--out", type=out_folder, required=True, help="crops folder to write (one subfolder per class)")
     p.add_argument("--per-class", type=positive_int, default=1000, help="crops kept per class")
-    p.add_argument("--seed", type=int, default=0, help="seed of the balancing draw")
+    p.add_argument("--seed", type=random_seed, default=0, help="seed of the balancing draw")
     p.add_argument("--boxes", choices=["labels", "projected"], default="labels",
                    help="labels: the labelled 2D boxes (the paper's); projected: the 3D labels projected, as the "
                         "classifier sees VoxelNet's boxes at fusion time")

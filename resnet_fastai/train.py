@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int
+from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int, random_seed
 from kitti.io import write_atomic, write_csv_atomic, write_text_atomic
 from kitti.memory import keep_freed_memory
 from kitti.runs import prepare_run_dir
@@ -50,7 +50,7 @@ def parse_args(argv=None):
     p.add_argument("--stage2-epochs", type=count, default=100, help="unfrozen stage (paper: 100)")
     p.add_argument("--stage2-lr", default=PAPER_STAGE2_LR, help="a rate, LOW:HIGH (discriminative), or auto")
     p.add_argument("--batch-size", type=positive_int, default=32, help="images per step")
-    p.add_argument("--seed", type=int, default=42, help="seed of the split, the weights and the augmentation")
+    p.add_argument("--seed", type=random_seed, default=42, help="seed of the split, the weights and the augmentation")
     p.add_argument("--reproducible", action="store_true",
                    help="deterministic cuDNN (fastai's set_seed(reproducible=True)); slower on a GPU")
     p.add_argument("--workers", type=count, help="DataLoader worker processes (default: fastai's, one per CPU core)")

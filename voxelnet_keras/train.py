@@ -17,7 +17,7 @@ import numpy as np
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
-from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int
+from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int, random_seed
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 from .config import PRECISIONS, load_config, training_precision
@@ -53,7 +53,7 @@ def parse_args(argv=None):
     p.add_argument("--precision", choices=PRECISIONS,
                    help="compute precision (default: the config's train.precision, auto in every built-in "
                         f"config); {PRECISION_AUTO}")
-    p.add_argument("--seed", type=int, default=0, help="seed of the weights, the frame order and the augmentation")
+    p.add_argument("--seed", type=random_seed, default=0, help="seed of the weights, the frame order and the augmentation")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with another config")
     p.add_argument("--strategy", choices=["default", "mirrored", "multiworker"], default="default",
                    help="tf.distribute: one device; MirroredStrategy over this machine's GPUs; or "
