@@ -40,6 +40,8 @@ def read_velodyne(path, max_points=None):
             raw = f.read(-1 if max_points is None else 16 * max_points)
     except OSError as err:
         raise KittiFormatError(path, f"cannot read velodyne scan: {err.strerror}") from None
+    if size == 0:                       # a KITTI scan holds 100,000 points or more: a copy that did not finish
+        raise KittiFormatError(path, "velodyne scan is empty (0 bytes): copy or unzip it again")
     if size % 16:
         raise KittiFormatError(path, f"velodyne scan is {size} bytes, not a multiple of 16 "
                                      "(4 float32 per point: x, y, z, reflectance)")

@@ -74,10 +74,13 @@ def test_png_written_atomically_reads_back_the_same_rgb_pixels(sample, tmp_path)
     assert [p.name for p in tmp_path.iterdir()] == ["crop.png"]
 
 
-def test_velodyne_size_not_multiple_of_16(tmp_path):
+def test_velodyne_size_not_multiple_of_16_or_empty(tmp_path):
     path = tmp_path / "000000.bin"
     path.write_bytes(b"\0" * 20)
     with pytest.raises(kitti.KittiFormatError, match="000000.bin.*multiple of 16"):
+        kitti.read_velodyne(path)
+    path.write_bytes(b"")                               # not a frame without returns: zero detections would hide it
+    with pytest.raises(kitti.KittiFormatError, match="000000.bin: velodyne scan is empty"):
         kitti.read_velodyne(path)
 
 
