@@ -61,7 +61,7 @@ def read_image(path):
     data = np.fromfile(path, dtype=np.uint8) if path.is_file() else None
     image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data is not None and data.size else None
     if image is None:
-        raise KittiFormatError(path, "cannot read image (missing, empty or not a PNG/JPEG)")
+        raise KittiFormatError(path, "cannot read image (missing, empty, cut short or not a PNG/JPEG)")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 

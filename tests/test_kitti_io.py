@@ -154,10 +154,14 @@ def test_result_needs_score(tmp_path):
         kitti.read_labels(path, need_score=True)
 
 
-def test_unreadable_image(tmp_path):
+def test_unreadable_image(sample_root, tmp_path):
     path = tmp_path / "000000.png"
     path.write_bytes(b"not a png")
     with pytest.raises(kitti.KittiFormatError, match="000000.png.*cannot read image"):
+        kitti.read_image(path)
+    whole = (sample_root / "training" / "image_2" / "000003.png").read_bytes()
+    path.write_bytes(whole[:len(whole) // 2])          # a copy that stopped half-way: never half an image
+    with pytest.raises(kitti.KittiFormatError, match="000000.png: cannot read image .*cut short"):
         kitti.read_image(path)
     with pytest.raises(kitti.KittiFormatError):
         kitti.read_image(tmp_path / "absent.png")
