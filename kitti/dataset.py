@@ -67,6 +67,9 @@ class Dataset:
             listed, ids = len(ids), [i for i in ids if i in held]
             print(f"note: {self.root} has no ImageSets/: split {split!r} is the standard one shipped in {path} "
                   f"({listed:,} frames, {len(ids):,} of them in this root)", file=sys.stderr)
+        if not ids:             # never a command that runs on nothing and says it is done
+            held = " that this root holds" if path.parent == STANDARD_SPLITS else ""
+            raise KittiFormatError(path, f"lists no frames{held} (expected one six-digit id a line)")
         return ids
 
     def path(self, kind, frame_id, suffix):

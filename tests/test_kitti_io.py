@@ -189,6 +189,13 @@ def test_split_files(sample, sample_root):
     assert sample.ids(sample_root / "ImageSets" / "sample.txt") == sample.ids("sample")
 
 
+def test_a_split_of_no_frames_is_an_error(sample, tmp_path):
+    empty = tmp_path / "none.txt"
+    empty.write_text("\n\n")                          # a command on it would say "wrote 0 files" and stop
+    with pytest.raises(kitti.KittiFormatError, match=r"none.txt: lists no frames \(expected one six-digit id"):
+        sample.ids(empty)
+
+
 def test_calibration_singular_transform(sample_root, tmp_path):
     lines = (sample_root / "training/calib/000001.txt").read_text().splitlines()
     lines = [("Tr_velo_to_cam: " + " ".join(["0"] * 12)) if l.startswith("Tr_velo_to_cam") else l for l in lines]

@@ -106,8 +106,6 @@ def check_frames(data, split):
     first that is missing or malformed named (before a run writes anything, and before hours of
     training: a bad file found by the input pipeline mid-epoch would stop the run there)."""
     ids = data.ids(split)
-    if not ids:
-        raise ValueError(f"split {split!r} of {data.root} lists no frames")
     for frame in ids:
         data.check_frame(frame)
     return ids
