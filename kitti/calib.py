@@ -35,6 +35,8 @@ class Calibration:
             key = key.strip()
             if key not in REQUIRED:
                 continue
+            if key in found:
+                raise KittiFormatError(path, f"{key} given twice (expected each of P2, R0_rect, Tr_velo_to_cam once)", n)
             try:
                 numbers = np.array([float(v) for v in values.split()])
             except ValueError:
@@ -45,8 +47,11 @@ class Calibration:
             found[key] = numbers
         missing = [k for k in REQUIRED if k not in found]
         if missing:
+            keys = {line.split(":", 1)[0].strip() for line in lines if ":" in line}
+            raw = ("; R: and T: lines are KITTI raw's calib_velo_to_cam.txt, not the object benchmark's "
+                   "calib/<id>.txt" if {"R", "T"} <= keys else "")
             raise KittiFormatError(path, f"missing {', '.join(missing)} (expected lines 'P2: ...', "
-                                         "'R0_rect: ...', 'Tr_velo_to_cam: ...')")
+                                         f"'R0_rect: ...', 'Tr_velo_to_cam: ...'{raw})")
         try:
             return cls(found["P2"], found["R0_rect"], found["Tr_velo_to_cam"])
         except np.linalg.LinAlgError:

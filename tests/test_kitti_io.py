@@ -196,6 +196,17 @@ def test_a_split_of_no_frames_is_an_error(sample, tmp_path):
         sample.ids(empty)
 
 
+def test_calibration_given_twice_or_from_kitti_raw(sample_root, tmp_path):
+    lines = (sample_root / "training/calib/000001.txt").read_text().splitlines()
+    path = tmp_path / "calib.txt"
+    path.write_text("\n".join(lines + [lines[2]]))             # P2 again: which one would the boxes use?
+    with pytest.raises(kitti.KittiFormatError, match=f"line {len(lines) + 1}: P2 given twice"):
+        kitti.Calibration.from_file(path)
+    path.write_text("calib_time: 15-Mar-2012 11:37:16\nR: " + " ".join(["0"] * 9) + "\nT: 0 0 0\n")
+    with pytest.raises(kitti.KittiFormatError, match="missing P2, R0_rect, Tr_velo_to_cam .*KITTI raw's calib_velo_to_cam"):
+        kitti.Calibration.from_file(path)
+
+
 def test_calibration_singular_transform(sample_root, tmp_path):
     lines = (sample_root / "training/calib/000001.txt").read_text().splitlines()
     lines = [("Tr_velo_to_cam: " + " ".join(["0"] * 12)) if l.startswith("Tr_velo_to_cam") else l for l in lines]
