@@ -27,16 +27,17 @@ class Calibration:
             lines = path.read_text().splitlines()
         except (OSError, UnicodeDecodeError) as err:
             raise KittiFormatError(path, f"cannot read calibration: {err}") from None
-        found = {}
+        found, keys = {}, set()
         for n, line in enumerate(lines, 1):
             if ":" not in line:
                 continue
             key, values = line.split(":", 1)
             key = key.strip()
+            keys.add(key)
             if key not in REQUIRED:
                 continue
             if key in found:
-                raise KittiFormatError(path, f"{key} given twice (expected each of P2, R0_rect, Tr_velo_to_cam once)", n)
+                raise KittiFormatError(path, f"{key} given twice (expected each of {', '.join(REQUIRED)} once)", n)
             try:
                 numbers = np.array([float(v) for v in values.split()])
             except ValueError:
@@ -47,7 +48,6 @@ class Calibration:
             found[key] = numbers
         missing = [k for k in REQUIRED if k not in found]
         if missing:
-            keys = {line.split(":", 1)[0].strip() for line in lines if ":" in line}
             raw = ("; R: and T: lines are KITTI raw's calib_velo_to_cam.txt, not the object benchmark's "
                    "calib/<id>.txt" if {"R", "T"} <= keys else "")
             raise KittiFormatError(path, f"missing {', '.join(missing)} (expected lines 'P2: ...', "

@@ -21,9 +21,9 @@ def read_meta(path, archs):
         meta = json.loads(Path(path).read_text())
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}, line {err.lineno}: not JSON ({err.msg})") from None
-    problems = []
     if not isinstance(meta, dict):
         raise ValueError(f"{path}: expected a JSON object with arch, classes, presize and size")
+    problems = []
     if meta.get("arch") not in archs:
         problems.append(f"arch {meta.get('arch')!r} is not one of {', '.join(archs)}")
     classes = meta.get("classes")
