@@ -7,6 +7,7 @@ DIR/tables.md and DIR/tables.json: Table 3.1 (VoxelNet AP, paper protocol, and i
 Tables 3.2 and 3.3 (classifier after stage 1 and 2), Table 3.4 (per-class accuracy), each as
 {"paper": ..., "ours": ...}, the fused AP, and the run's figures copied beside.
 """
+import dataclasses
 import hashlib
 import json
 import os
@@ -52,9 +53,10 @@ def weights_key(*paths):
     return digest.hexdigest()[:12]
 
 
-def frames_to_do(results, ids):
-    """The frames of `ids` without a result file yet: an interrupted run continues where it was."""
-    return [i for i in ids if not (results / f"{i}.txt").is_file()]
+def frames_to_do(ids, *folders):
+    """The frames of `ids` without a result file yet in one of `folders`: an interrupted run
+    continues where it was."""
+    return [i for i in ids if not all((folder / f"{i}.txt").is_file() for folder in folders)]
 
 
 def unfinished(voxelnet_run, classifier_run):
@@ -71,28 +73,45 @@ def unfinished(voxelnet_run, classifier_run):
     return missing
 
 
-def voxelnet_table(run, data, ids, out):
-    """Predict the split (what is not cached for these weights), evaluate with the paper's
-    protocol: Table 3.1."""
-    from voxelnet_keras.config import load_config
-    from voxelnet_keras.predict import Detector
-    results = out / "voxelnet_results" / weights_key(run / "voxelnet.weights.h5")
-    timing_path = results / "timing.json"
-    todo = frames_to_do(results, ids)
+def predict_split(fusion, data, todo, lidar, fused):
+    """Each frame of `todo` read and detected once: VoxelNet's class-agnostic boxes to `lidar`
+    (Table 3.1) and, where `fused` lacks the frame, the classes of the same boxes to `fused`.
+    Returns the median seconds a frame took to read and detect (the first frame left out)."""
+    totals = []
+    for frame_id in tqdm(todo, desc="VoxelNet and fusion", unit="frame"):
+        timing = {}
+        frame = read_frame(data, frame_id, timing=timing)
+        detections = fusion.detector.detect(frame, timing=timing)
+        totals.append(sum(timing.values()))
+        kitti.write_labels(lidar / f"{frame_id}.txt", detections.objects())
+        if not (fused / f"{frame_id}.txt").is_file():
+            seen = fusion.classify(dataclasses.replace(frame, image=data.image(frame_id)), detections)
+            kitti.write_labels(fused / f"{frame_id}.txt", seen.objects())
+    return float(np.median(totals[1:] or totals))
+
+
+def results(voxelnet_run, classifier_run, data, ids, out, device="auto"):
+    """The folders of VoxelNet's and the fused results for these weights (hashes of their bytes, so
+    new weights never meet old results), the frames of `ids` missing from either predicted first."""
+    lidar = out / "voxelnet_results" / weights_key(voxelnet_run / "voxelnet.weights.h5")
+    fused = out / "fused_results" / weights_key(voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth")
+    todo = frames_to_do(ids, lidar, fused)
     if todo:
-        detector = Detector(load_config(str(run / "config.json")), run / "voxelnet.weights.h5")
-        totals = []
-        for frame in tqdm(todo, desc="VoxelNet", unit="frame"):
-            timing = {}
-            detections = detector.detect(read_frame(data, frame, timing=timing), timing=timing)
-            kitti.write_labels(results / f"{frame}.txt", detections.objects())
-            totals.append(sum(timing.values()))
-        write_text_atomic(timing_path, json.dumps({"ms": 1000 * float(np.median(totals[1:] or totals))}))
+        from late_fusion import Fusion
+        fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, str(voxelnet_run / "config.json"),
+                        device=device)
+        seconds = predict_split(fusion, data, todo, lidar, fused)
+        write_text_atomic(lidar / "timing.json", json.dumps({"ms": 1000 * seconds}))
+    return lidar, fused
+
+
+def voxelnet_table(data, ids, lidar):
+    """Table 3.1: VoxelNet's results scored with the paper's protocol, and its inference time."""
     from kitti.eval import evaluate_frames
     scores = evaluate_frames([data.labels(i) for i in ids],
-                             [kitti.read_labels(results / f"{i}.txt", need_score=True) for i in ids], "paper")
+                             [kitti.read_labels(lidar / f"{i}.txt", need_score=True) for i in ids], "paper")
     easy, moderate, hard = scores["r40"]["All"]["bev"]
-    ms = json.loads(timing_path.read_text())["ms"] if timing_path.is_file() else None
+    ms = json.loads((lidar / "timing.json").read_text())["ms"] if (lidar / "timing.json").is_file() else None
     return {"easy": easy, "moderate": moderate, "hard": hard, "inference_ms": ms, "r11": scores["r11"]["All"]["bev"]}
 
 
@@ -106,16 +125,9 @@ def classifier_tables(run):
         last.get("inference_ms_per_image")
 
 
-def fused_ap(voxelnet_run, classifier_run, data, ids, out, device="auto"):
-    """Fuse the split (unless done) and score it: official per class and paper protocol."""
-    from late_fusion import Fusion
+def fused_ap(data, ids, fused):
+    """The fused results scored: official per class and paper protocol."""
     from late_fusion.evaluation import evaluate_split
-    fused = out / "fused_results" / weights_key(voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth")
-    todo = frames_to_do(fused, ids)
-    if todo:
-        fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, device=device)
-        for frame in tqdm(todo, desc="fusion", unit="frame"):
-            kitti.write_labels(fused / f"{frame}.txt", fusion.run(data, frame).objects())
     scores = evaluate_split(data, ids, fused)
     return {"official_r40_moderate": {c: scores["official"]["r40"][c]["3d"][1] for c in ("Car", "Pedestrian", "Cyclist")},
             "official_r40_moderate_bbox": {c: scores["official"]["r40"][c]["bbox"][1]
@@ -181,11 +193,12 @@ def main(argv=None):
     start = time.perf_counter()
     stage1, stage2, per_class, cnn_ms = classifier_tables(classifier_run)
     try:                                  # a frame's files missing or malformed: one line, not a traceback
-        tables = {"table_3_1": {"paper": PAPER["table_3_1"], "ours": voxelnet_table(voxelnet_run, data, ids, out)},
+        lidar, fused = results(voxelnet_run, classifier_run, data, ids, out, args.device)
+        tables = {"table_3_1": {"paper": PAPER["table_3_1"], "ours": voxelnet_table(data, ids, lidar)},
                   "table_3_2": {"paper": PAPER["table_3_2"], "ours": stage1},
                   "table_3_3": {"paper": PAPER["table_3_3"], "ours": stage2},
                   "table_3_4": {"paper": PAPER["table_3_4"], "ours": per_class},
-                  "fused": fused_ap(voxelnet_run, classifier_run, data, ids, out, args.device),
+                  "fused": fused_ap(data, ids, fused),
                   "classifier_inference_ms": {"paper": 32, "ours": cnn_ms}}
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)

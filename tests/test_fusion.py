@@ -182,15 +182,37 @@ def test_paper_tables_from_real_runs(small_run, sample_classifier, sample_root, 
     assert (tmp_path / "loss.png").is_file() and (tmp_path / "confusion_matrix.png").is_file()
     # Predictions are cached per frame under a hash of the weights: new weights never meet old results.
     from paper_tables import weights_key
-    key = weights_key(small_run / "voxelnet.weights.h5")
-    assert sorted(p.stem for p in (tmp_path / "voxelnet_results" / key).glob("*.txt")) == [f"{i:06d}" for i in range(6)]
-    # An interrupted prediction continues: only the frames without a result are predicted again.
-    for frame in ("000002", "000004"):
-        (tmp_path / "voxelnet_results" / key / f"{frame}.txt").unlink()
+    lidar = tmp_path / "voxelnet_results" / weights_key(small_run / "voxelnet.weights.h5")
+    fused = tmp_path / "fused_results" / weights_key(small_run / "voxelnet.weights.h5", sample_classifier / "classifier.pth")
+    every = [f"{i:06d}" for i in range(6)]
+    assert sorted(p.stem for p in lidar.glob("*.txt")) == sorted(p.stem for p in fused.glob("*.txt")) == every
+    # An interrupted prediction continues: only the frames missing from either folder are read again.
+    kept = {p.name: p.read_text() for p in fused.glob("*.txt")}
+    (lidar / "000002.txt").unlink(), (fused / "000004.txt").unlink()
     again = subprocess.run(proc.args, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert "VoxelNet: 100%" in again.stderr and "2/2" in again.stderr
-    assert len(list((tmp_path / "voxelnet_results" / key).glob("*.txt"))) == 6
+    assert "VoxelNet and fusion: 100%" in again.stderr and "2/2" in again.stderr
+    assert sorted(p.stem for p in lidar.glob("*.txt")) == sorted(p.stem for p in fused.glob("*.txt")) == every
+    assert {p.name: p.read_text() for p in fused.glob("*.txt")} == kept
+    assert json.loads((tmp_path / "tables.json").read_text())["fused"] == tables["fused"]
+
+
+def test_paper_tables_detect_each_frame_once_for_both_tables(small_run, sample_classifier, sample, tmp_path):
+    """Table 3.1's results and the fused ones come from one detection of each frame."""
+    from late_fusion import Fusion
+    from paper_tables import predict_split
+    fusion = Fusion(small_run / "voxelnet.weights.h5", sample_classifier)
+    calls = []
+    detect = fusion.detector.detect
+    fusion.detector.detect = lambda frame, **kw: calls.append(frame.id) or detect(frame, **kw)
+    ids = ["000001", "000004"]
+    assert predict_split(fusion, sample, ids, tmp_path / "lidar", tmp_path / "fused") > 0
+    assert calls == ids
+    for frame_id in ids:
+        lidar = kitti.read_labels(tmp_path / "lidar" / f"{frame_id}.txt", need_score=True)
+        fused = kitti.read_labels(tmp_path / "fused" / f"{frame_id}.txt", need_score=True)
+        assert lidar and [o.box3d.tolist() for o in lidar] == [o.box3d.tolist() for o in fused]   # the same boxes
+        assert all(o.type == "Object" for o in lidar) and any(o.type != "Object" for o in fused)  # now named
 
 
 def test_paper_tables_refuse_an_unfinished_run(small_run, sample_classifier, sample_root, tmp_path):
