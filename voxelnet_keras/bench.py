@@ -91,7 +91,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
     from .model import build_model
     from .postprocess import detect
     from .precision import set_precision
-    from .predict import Detector
+    from .predict import Detector, frame_forward
     from .voxelize import voxelize
     if weights:
         detector = Detector(config, weights, precision)
@@ -115,7 +115,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
     def rpn(grid):
         return model.region_proposals(grid, training=False)
 
-    network = tf.function(lambda inputs: model(inputs, training=False), reduce_retracing=True)   # as Detector
+    network = frame_forward(model, config)                 # as Detector runs it
 
     rows, sizes = [], []
     for repeat in range(repeats + 1):        # pass 0 warms up (traces the functions for every frame's sizes)

@@ -11,7 +11,7 @@ from .anchors import make_anchors
 from .augment import augment
 from .paste import BankObject, paste_objects
 from .targets import assign_targets
-from .voxelize import point_features, voxelize
+from .voxelize import voxel_shapes, voxelize
 
 
 def kept_objects(objects, config):
@@ -118,9 +118,7 @@ class FrameSource:
         return {**voxels, "labels": labels, "residuals": residuals}
 
 
-# features: (K, T, point_features(config))
-SIGNATURE = {"features": ((None, None, None), "float32"), "coords": ((None, 3), "int32"),
-             "num_points": ((None,), "int32"), "labels": ((None,), "int8"), "residuals": ((None, 7), "float32")}
+TARGET_SHAPES = {"labels": ((None,), "int8"), "residuals": ((None, 7), "float32")}    # one row per anchor
 
 
 def epoch_order(n, seed, epoch, shuffle, step_frames=1, skip_steps=0, worker=0, workers=1, whole_steps=False):
@@ -144,16 +142,15 @@ def tf_dataset(source, ids, batch_size, epoch=0, order=None):
     """tf.data pipeline over `ids` in `order` (indices into ids, e.g. from `epoch_order`; default
     as listed); `epoch` seeds the augmentation. Voxel counts are padded per batch (padding has 0 points)."""
     from .backend import tf
-    T = source.config["max_points_per_voxel"]
     order = np.arange(len(ids)) if order is None else order
 
     def generate():
         for i in order:
             yield source.example(ids[i], epoch)
 
-    signature = {k: tf.TensorSpec((s[0], T, point_features(source.config)) if k == "features" else s, d) for k, (s, d) in SIGNATURE.items()}
-    ds = tf.data.Dataset.from_generator(generate, output_signature=signature)
-    padding = {k: tf.constant(-1 if k == "labels" else 0, d) for k, (_, d) in SIGNATURE.items()}
+    shapes = {**voxel_shapes(source.config), **TARGET_SHAPES}
+    ds = tf.data.Dataset.from_generator(generate, output_signature={k: tf.TensorSpec(s, d) for k, (s, d) in shapes.items()})
+    padding = {k: tf.constant(-1 if k == "labels" else 0, d) for k, (_, d) in shapes.items()}
     # No autotuning: nothing here is tunable (one generator, a fixed prefetch), and its model
     # thread, which sleeps 10 ms, 20 ms, ... up to 60 s between rounds, holds up the iterator's
     # teardown until it wakes: every epoch ran to the next of 20.5 / 41 / 82 / 142 s (docs/dev/experiments.md).

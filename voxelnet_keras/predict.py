@@ -40,6 +40,15 @@ def load_weights(model, weights, config_name):
                          "(--config; training writes it as config.json beside the weights)")
 
 
+def frame_forward(model, config):
+    """The network on one frame's voxels at inference (BatchNorm as the config's inference.batchnorm,
+    see layers.BatchNorm), for any number of voxels: traced once, not again at the second frame's count."""
+    from .backend import tf
+    from .voxelize import voxel_shapes
+    frame = {k: tf.TensorSpec((1, *shape), dtype) for k, (shape, dtype) in voxel_shapes(config).items()}
+    return tf.function(lambda inputs: model(inputs, training=False), input_signature=[frame])
+
+
 class Detector:
     """A VoxelNet with its config and anchors: LiDAR cloud -> kitti.Detections, timed by stage."""
 
@@ -61,8 +70,7 @@ class Detector:
         self.anchors = make_anchors(config)
         self.model = build_model(config)
         load_weights(self.model, weights, config["name"])
-        # BatchNorm at inference follows the config's inference.batchnorm (see layers.BatchNorm)
-        self.forward = tf.function(lambda inputs: self.model(inputs, training=False), reduce_retracing=True)
+        self.forward = frame_forward(self.model, config)
 
     def detect(self, frame, score_threshold=None, timing=None, counts=None):
         """A kitti.frame.Frame (its points in the camera's view) -> kitti.Detections, projected into

@@ -17,6 +17,12 @@ def offsets_of(config):
     return config["voxel_offsets"]
 
 
+def voxel_shapes(config):
+    """The shape (None: the number of voxels K) and dtype of each of voxelize's arrays."""
+    return {"features": ((None, config["max_points_per_voxel"], point_features(config)), "float32"),
+            "coords": ((None, 3), "int32"), "num_points": ((None,), "int32")}
+
+
 def voxelize(points, config, rng=None):
     """dict with `features` (K, T, F) float32 [x, y, z, r, then each of `voxel_offsets`: x-vx,
     y-vy, z-vz from the voxel's mean (the paper's 7 features) or centre], `coords` (K, 3)
