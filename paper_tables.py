@@ -15,9 +15,11 @@ import platform
 import shutil
 import sys
 import time
+import warnings
 from pathlib import Path
 
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+warnings.filterwarnings("ignore", category=FutureWarning)      # torch.jit notices at fastai's import
 
 import numpy as np
 
@@ -28,6 +30,7 @@ from kitti.cli import command_parser, out_folder
 from kitti.eval import format_class_recall
 from kitti.frame import read_frame
 from kitti.io import read_csv, write_text_atomic
+from late_fusion import Fusion, UserError
 
 PAPER = {
     "table_3_1": {"easy": 75.52, "moderate": 54.73, "hard": 53.92, "inference_ms": 253},
@@ -97,7 +100,6 @@ def results(voxelnet_run, classifier_run, data, ids, out, device="auto"):
     fused = out / "fused_results" / weights_key(voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth")
     todo = frames_to_do(ids, lidar, fused)
     if todo:
-        from late_fusion import Fusion
         fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, str(voxelnet_run / "config.json"),
                         device=device)
         seconds = predict_split(fusion, data, todo, lidar, fused)
@@ -192,7 +194,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     stage1, stage2, per_class, cnn_ms = classifier_tables(classifier_run)
-    try:                                  # a frame's files missing or malformed: one line, not a traceback
+    try:                                  # a frame's files missing or malformed, weights that do not load: one line
         lidar, fused = results(voxelnet_run, classifier_run, data, ids, out, args.device)
         tables = {"table_3_1": {"paper": PAPER["table_3_1"], "ours": voxelnet_table(data, ids, lidar)},
                   "table_3_2": {"paper": PAPER["table_3_2"], "ours": stage1},
@@ -200,7 +202,7 @@ def main(argv=None):
                   "table_3_4": {"paper": PAPER["table_3_4"], "ours": per_class},
                   "fused": fused_ap(data, ids, fused),
                   "classifier_inference_ms": {"paper": 32, "ours": cnn_ms}}
-    except (FileNotFoundError, ValueError) as err:
+    except (FileNotFoundError, ValueError, UserError) as err:     # UserError: weights that do not load
         print(f"error: {err}", file=sys.stderr)
         return 2
     about = (f"Ours: data root `{data.root}`, split `{args.split}` ({len(ids)} frames); VoxelNet run "

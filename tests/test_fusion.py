@@ -226,6 +226,15 @@ def test_paper_tables_refuse_an_unfinished_run(small_run, sample_classifier, sam
     assert proc.returncode == 2 and "has 2 of 8 epochs" in proc.stderr and "--partial" in proc.stderr
     assert len(stderr_lines(proc)) == 1
 
+    classifier = tmp_path / "classifier"                    # a classifier.json cut short: named, no traceback
+    shutil.copytree(sample_classifier, classifier)
+    (classifier / "classifier.json").write_text((classifier / "classifier.json").read_text()[:20])
+    args[args.index(str(run))], args[args.index(str(sample_classifier))] = str(small_run), str(classifier)
+    proc = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=900)
+    lines = stderr_lines(proc)
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]
+    assert lines[0].startswith(f"error: {classifier / 'classifier.json'}, line 2: not JSON"), lines
+
 
 @pytest.mark.long
 def test_gpu_check_script_runs_with_tiny_sizes_on_the_cpu(tmp_path):
