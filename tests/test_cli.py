@@ -112,6 +112,7 @@ def bad(tmp_path_factory):
     (root / "broken.json").write_text('{"base": "small", ')
     (root / "afile").write_text("not a folder\n")
     (root / "crops").mkdir()
+    (root / "garbage.weights.h5").write_bytes(bytes(range(256)) * 8)
     return root
 
 
@@ -155,6 +156,8 @@ USER_ERRORS = [
                                        "--batch-size", "3", "--accum-steps", "2", "--out", "{out}"], "not a multiple"),
     ("bench: no data root", ["-m", "voxelnet_keras.bench", "--data-root", "{bad}/nowhere", "--json", "{out}/b.json"],
      "does not exist"),
+    ("bench: weights that are not HDF5", ["-m", "voxelnet_keras.bench", "--data-root", "{sample}", "--weights",
+                                          "{bad}/garbage.weights.h5", "--json", "{out}/b.json"], "cannot read the file"),
     ("train: multiworker without TF_CONFIG", ["-m", "voxelnet_keras.train", "--data-root", "{sample}", "--split",
                                               "sample", "--strategy", "multiworker", "--out", "{out}"], "needs TF_CONFIG"),
     ("predict: no weights", ["-m", "voxelnet_keras.predict", "--weights", "{bad}/none.weights.h5", "--data-root",
@@ -221,7 +224,8 @@ BAD_VALUES = [   # values of the wrong kind or outside their range, refused befo
 ]
 USER_ERRORS += BAD_VALUES
 # these start TensorFlow before they can tell (about 23 s each on a 2-core CPU): in the slow set
-STARTS_TENSORFLOW = {"train: batch and accumulation", "train: multiworker without TF_CONFIG", "bench: no data root"}
+STARTS_TENSORFLOW = {"train: batch and accumulation", "train: multiworker without TF_CONFIG", "bench: no data root",
+                     "bench: weights that are not HDF5"}
 
 
 @pytest.mark.parametrize("case, args, needle", [

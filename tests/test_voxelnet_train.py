@@ -290,6 +290,24 @@ def test_frozen_batchnorm_epochs_train_the_weights_and_keep_the_averages(sample_
     assert all(not np.array_equal(after_1.get_tensor(n), after_2.get_tensor(n)) for n in weights)
 
 
+def test_bench_times_trained_weights_with_the_config_beside_them(small_run, sample_root, tmp_path):
+    """The bench's figures hold together: each stage timed, the floor the GFLOP over the measured
+    peak, and the run's own config.json taken with --weights (as predict takes it)."""
+    out = tmp_path / "bench.json"
+    proc = run("voxelnet_keras.bench", "--weights", str(small_run / "voxelnet.weights.h5"), "--data-root",
+               str(sample_root), "--split", "sample", "--repeats", "1", "--no-train-step", "--precision", "fp32",
+               "--json", str(out))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(out.read_text())
+    assert result["config"] == str(small_run / "config.json") and result["frames"] == 6
+    assert all(result["ms"][s] > 0 for s in ("load", "fov", "voxelize", "vfe", "middle", "rpn", "network", "total"))
+    assert result["gflop"]["network"] == pytest.approx(sum(result["gflop"][s] for s in ("vfe", "middle", "rpn")))
+    assert result["floor_ms"] == pytest.approx(result["gflop"]["total"] / result["matmul_peak_tflops"])
+    assert result["ratio_to_floor"] == pytest.approx(result["ms"]["total"] / result["floor_ms"])
+    assert 0 < result["median_voxels"] <= result["median_points_in_view"]
+    assert result["pipeline_frames_per_s"]["one_core"] > 0
+
+
 def test_predict_writes_kitti_results(small_run, sample_root, tmp_path):
     out = tmp_path / "pred"
     proc = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",

@@ -84,21 +84,26 @@ def matmul_peak_tflops(precision, n=4096, repeats=5):
     return 2 * n ** 3 * repeats / (time.perf_counter() - s) / 1e12
 
 
-def time_inference(config, weights, data, ids, precision, repeats):
-    from .backend import tf
+def bench_model(config, weights, precision):
+    """The model and anchors to time: the trained ones of `weights` (loaded as predict loads them), else
+    a freshly initialised model, which costs the same."""
     from .anchors import make_anchors
-    from kitti.frame import read_frame
     from .model import build_model
-    from .postprocess import detect
     from .precision import set_precision
-    from .predict import Detector, frame_forward
-    from .voxelize import voxelize
+    from .predict import Detector
     if weights:
         detector = Detector(config, weights, precision)
-        model, anchors = detector.model, detector.anchors
-    else:                                   # an untrained model costs the same
-        set_precision(precision)
-        model, anchors = build_model(config), make_anchors(config)
+        return detector.model, detector.anchors
+    set_precision(precision)
+    return build_model(config), make_anchors(config)
+
+
+def time_inference(config, model, anchors, data, ids, repeats):
+    from .backend import tf
+    from kitti.frame import read_frame
+    from .postprocess import detect
+    from .predict import frame_forward
+    from .voxelize import voxelize
     T = config["max_points_per_voxel"]
 
     @tf.function(reduce_retracing=True)
@@ -152,7 +157,7 @@ def time_inference(config, weights, data, ids, precision, repeats):
                 columns = [len(c.index) for c in sets + model.rpn.columns(sets[-1])]
                 sizes.append((len(f.points), int(v["num_points"].sum()), len(v["coords"]), *columns))
     ms = {s: 1000 * float(np.median([r[s] for r in rows])) for s in STAGES}
-    return ms, sizes, model
+    return ms, sizes
 
 
 def time_training_step(config, data, ids, precision, steps=3):
@@ -213,7 +218,7 @@ def main(argv=None):
                        "pipeline, written to --json (python -m tools.benchmarks adds it to docs/benchmarks.md).",
                        "python -m voxelnet_keras.bench --config paper --data-root ../shared/kitti_sample "
                        "--split sample --json bench.json")
-    p.add_argument("--config", default="paper", help="config name or JSON file")
+    p.add_argument("--config", help="config name or JSON file (default: config.json beside --weights, else paper)")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", default="sample", help="ImageSets name or a file of frame ids")
     p.add_argument("--precision", choices=PRECISIONS, default="auto", help=f"compute precision; {PRECISION_AUTO}")
@@ -223,20 +228,22 @@ def main(argv=None):
     p.add_argument("--no-train-step", action="store_true", help="skip timing a training step")
     p.add_argument("--json", required=True, help="write the figures here")
     args = p.parse_args(argv)
-    from .config import grid_shape, load_config
+    from .config import grid_shape, load_config, weights_config
     from .precision import resolve_precision
-    config = load_config(args.config)
+    args.config = args.config or (weights_config(args.weights) if args.weights else "paper")
     args.precision = resolve_precision(args.precision)
-    if args.middle:
-        config["middle"] = args.middle
     try:
+        config = load_config(args.config)
+        if args.middle:
+            config["middle"] = args.middle
         data = kitti.Dataset(args.data_root)
         ids = data.ids(args.split)
         for frame in ids:
             data.check_frame(frame, labels=False)
-    except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError
+        model, anchors = bench_model(config, args.weights, args.precision)
+    except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError; weights that do not load
         fail(err)
-    ms, sizes, model = time_inference(config, args.weights, data, ids, args.precision, args.repeats)
+    ms, sizes = time_inference(config, model, anchors, data, ids, args.repeats)
     points, real, voxels, *columns = (int(np.median([s[i] for s in sizes])) for i in range(len(sizes[0])))
     middle = model.middle.mode                   # as the model runs (older configs: its default)
     gflop = gflop_per_stage(config, real, voxels, columns, middle)
