@@ -77,9 +77,26 @@ positive_float = _number(float, 0.0, None, "a positive number")   # darkness gam
 random_seed = _number(int, 0, 2**32 - 1, "in 0..2**32-1")             # numpy's and torch's seed range
 
 
+def _can_be_made(path):
+    """Refuse a path below a file: nothing can be made there (its nearest existing parent must be a folder)."""
+    above = next(parent for parent in path.absolute().parents if parent.exists())
+    if not above.is_dir():
+        raise argparse.ArgumentTypeError(f"{path}: {above} is a file, so nothing can be written below it")
+
+
 def out_folder(text):
-    """argparse type of an --out folder: a path that is not an existing file."""
+    """argparse type of an --out folder: a path that is not an existing file, nor below one."""
     from pathlib import Path
     if Path(text).exists() and not Path(text).is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file; --out names a folder (new or existing)")
+    _can_be_made(Path(text))
+    return text
+
+
+def out_file(text):
+    """argparse type of a file to write (--json): a path that is not a folder, nor below a file."""
+    from pathlib import Path
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; name the file to write")
+    _can_be_made(Path(text))
     return text

@@ -452,7 +452,7 @@ def plot_curves(curves, path):
 
 
 def main(argv=None):
-    from .cli import command_parser
+    from .cli import command_parser, out_file
     p = command_parser("python -m kitti.eval",
                        "Evaluate a folder of KITTI result files against the labels: AP (R11 and R40) of the "
                        "official protocol (2D, AOS, BEV, 3D) or of the paper's (class-agnostic BEV, Table 3.1).",
@@ -464,7 +464,7 @@ def main(argv=None):
     p.add_argument("--protocol", choices=["official", "paper"], default="official",
                    help="official: KITTI's per-class rules; paper: class-agnostic, Car/Van/Truck at 0.7, "
                         "Pedestrian/Cyclist at 0.4")
-    p.add_argument("--json", help="write the result here (and precision-recall curves beside it as PNG)")
+    p.add_argument("--json", type=out_file, help="write the result here (and precision-recall curves beside it as PNG)")
     p.add_argument("--operating-points", metavar="CLASS",
                    help="also print the moderate BEV curve of CLASS (All under --protocol paper) as score "
                         "thresholds with precision, recall and F1, and the threshold of the best F1")

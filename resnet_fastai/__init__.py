@@ -2,5 +2,6 @@
 from .inference import Classifier
 
 CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Cyclist")      # the paper's five, what the classifier names
+ARCH_NAMES = ("resnet18", "resnet34", "resnet50", "resnet101")   # torchvision's ResNets (paper: resnet101)
 
-__all__ = ["Classifier", "CLASSES"]
+__all__ = ["ARCH_NAMES", "Classifier", "CLASSES"]

@@ -11,18 +11,19 @@ from kitti.io import write_text_atomic
 
 
 def main(argv=None):
-    from kitti.cli import command_parser, positive_int
+    from kitti.cli import command_parser, out_file, positive_int
+    from . import ARCH_NAMES
     p = command_parser("python -m resnet_fastai.bench",
                        "Benchmark the classifier's forward pass: milliseconds per crop, written to --json (python -m tools.benchmarks adds it to docs/benchmarks.md).",
                        "python -m resnet_fastai.bench --arch resnet101 --json bench.json")
-    p.add_argument("--arch", default="resnet101", help="torchvision ResNet")
+    p.add_argument("--arch", default="resnet101", choices=ARCH_NAMES, help="torchvision ResNet")
     p.add_argument("--batch-size", type=positive_int, default=16, help="crops per batch")
     p.add_argument("--precision", choices=["fp32", "bf16", "auto"], default="auto",
                    help="compute precision on the CPU; auto: bf16 where the CPU computes it natively (AMX, "
                         "AVX-512 BF16), else fp32")
     p.add_argument("--batches", type=positive_int, default=5, help="timed batches after a warm-up")
     p.add_argument("--size", type=positive_int, default=224, help="crop side in pixels")
-    p.add_argument("--json", required=True, help="write the figures here")
+    p.add_argument("--json", type=out_file, required=True, help="write the figures here")
     args = p.parse_args(argv)
     import torch
     from fastai.vision.all import create_vision_model

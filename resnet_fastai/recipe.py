@@ -5,9 +5,10 @@ from fastai.vision.all import (CategoryBlock, DataBlock, ImageBlock, IntToFloatT
                                parent_label)
 import torchvision
 
+from . import ARCH_NAMES
+
 PRESIZE, SIZE = 460, 224
-ARCHS = {"resnet18": torchvision.models.resnet18, "resnet34": torchvision.models.resnet34,
-         "resnet50": torchvision.models.resnet50, "resnet101": torchvision.models.resnet101}
+ARCHS = {name: getattr(torchvision.models, name) for name in ARCH_NAMES}
 
 
 def item_tfms(presize=PRESIZE):

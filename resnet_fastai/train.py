@@ -16,6 +16,7 @@ from kitti.io import write_atomic, write_csv_atomic, write_text_atomic
 from kitti.memory import keep_freed_memory
 from kitti.runs import prepare_run_dir
 
+from . import ARCH_NAMES
 from .distributed import broadcast_from_rank0, ddp, is_rank0, on_rank0_alone, start_processes, world
 
 PAPER_STAGE1_LR, PAPER_STAGE2_LR = "3e-3", "1e-6:1e-5"
@@ -41,7 +42,7 @@ def parse_args(argv=None):
                        "python -m resnet_fastai.train --crops data/crops --out runs/classifier")
     p.add_argument("--crops", required=True, help="ImageNet-style folder: one subfolder per class")
     p.add_argument("--out", type=out_folder, required=True, help="run folder: weights, checkpoint, metrics, figures")
-    p.add_argument("--arch", default="resnet101", choices=["resnet18", "resnet34", "resnet50", "resnet101"],
+    p.add_argument("--arch", default="resnet101", choices=ARCH_NAMES,
                    help="torchvision ResNet (paper: resnet101)")
     p.add_argument("--no-pretrained", action="store_true", help="random initialisation (no ImageNet download)")
     p.add_argument("--pretrained-weights", help="a local torchvision state dict of --arch to start from")

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from kitti.cli import PRECISION_AUTO, command_parser
+from kitti.cli import PRECISION_AUTO, command_parser, out_file
 
 REPO = Path(__file__).resolve().parent.parent
 SIZES = {"full": {"frames": 24, "config": "paper", "steps": 20, "arch": "resnet101", "size": 224, "presize": 460,
@@ -72,7 +72,7 @@ def main(argv=None):
                        "The GPU check: a short VoxelNet training at the paper grid and one classifier run at "
                        "224 px, each in its own process, printing time per step, peak memory and precision.",
                        "python -m tools.gpu_check --json gpu_check.json --benchmarks-md")
-    p.add_argument("--json", required=True, help="write the figures here")
+    p.add_argument("--json", type=out_file, required=True, help="write the figures here")
     p.add_argument("--tiny", action="store_true", help="small sizes (a CPU test of the script itself)")
     p.add_argument("--precision", choices=["fp32", "bf16", "fp16", "auto"], default="auto",
                    help=f"compute precision of both parts; {PRECISION_AUTO}")

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kitti.cli import command_parser, fail, random_seed
+from kitti.cli import command_parser, fail, out_folder, random_seed
 from kitti.eval import (PAPER, PAPER_DONTCARE_OVERLAP, average_precision, evaluate_frames, flatten, load_folders,
                         precision_curves, score_separation, too_hard_for)
 from kitti.io import write_text_atomic
@@ -167,7 +167,7 @@ def main(argv=None):
     p.add_argument("--config", default="demo", help="built-in config name or a JSON file")
     p.add_argument("--data-root", required=True, help="KITTI root with the train, val and test splits "
                                                        "(python -m kitti.synth --frames 450)")
-    p.add_argument("--out", required=True, help="folder of the seeds' runs (OUT/seed<N>/) and summary.json")
+    p.add_argument("--out", type=out_folder, required=True, help="folder of the seeds' runs (OUT/seed<N>/) and summary.json")
     p.add_argument("--seeds", type=random_seed, nargs="+", default=[0, 1, 2], help="training seeds")
     p.add_argument("--train-split", default="train")
     p.add_argument("--val-split", default="val", help="the split thresholds are chosen on")

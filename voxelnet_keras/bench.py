@@ -210,7 +210,7 @@ def pipeline_one_core(config_name, root, split, frames):
 
 
 def main(argv=None):
-    from kitti.cli import PRECISION_AUTO, command_parser, fail, positive_int
+    from kitti.cli import PRECISION_AUTO, command_parser, fail, out_file, positive_int
     from kitti.hardware import cpu_summary
     from .config import PRECISIONS
     p = command_parser("python -m voxelnet_keras.bench",
@@ -226,7 +226,7 @@ def main(argv=None):
     p.add_argument("--weights", help="trained weights (default: a freshly initialised model; the cost is the same)")
     p.add_argument("--repeats", type=positive_int, default=2, help="runs of each frame")
     p.add_argument("--no-train-step", action="store_true", help="skip timing a training step")
-    p.add_argument("--json", required=True, help="write the figures here")
+    p.add_argument("--json", type=out_file, required=True, help="write the figures here")
     args = p.parse_args(argv)
     from .config import grid_shape, load_config, weights_config
     from .precision import resolve_precision
