@@ -51,7 +51,7 @@ def parse_args(argv=None):
     p.add_argument("--shard", type=shard, metavar="I/N",
                    help="with --split: only every N-th frame from the I-th (N processes fill one --out)")
     p.add_argument("--data-root", default="data/kitti", help="KITTI root holding training/ and ImageSets/")
-    p.add_argument("--voxelnet-weights", default=str(DEFAULT_VOXELNET), help="VoxelNet .weights.h5")
+    p.add_argument("--voxelnet-weights", default=str(DEFAULT_VOXELNET), help="VoxelNet .weights.h5 or its run folder")
     p.add_argument("--voxelnet-config", help="config name or path (default: config.json beside the weights, else paper)")
     p.add_argument("--classifier-weights", default=str(DEFAULT_CLASSIFIER),
                    help="classifier.pth (classifier.json beside it) or its run folder")
@@ -114,8 +114,8 @@ def main(argv=None):
             return low_light_study(fusion, data, ids, out, options) or 0
         runs, todo, log = [], ids, None
         if args.split:          # a rerun with the same --out and settings does no frame twice
-            log = ResultLog(out, {"command": "fusion", "voxelnet": file_stamp(args.voxelnet_weights),
-                                  "classifier": file_stamp(args.classifier_weights), "config": fusion.config,
+            log = ResultLog(out, {"command": "fusion", **{k: file_stamp(f) for k, f in fusion.weights.items()},
+                                  "config": fusion.config,
                                   "data_root": str(Path(args.data_root).resolve()), "part": data.part.name,
                                   "options": dataclasses.asdict(options), "precision": fusion.precision})
             todo = log.todo(ids)

@@ -53,26 +53,33 @@ def share_gpu():
         tf.config.experimental.set_memory_growth(gpu, True)
 
 
+def in_run(path, name):
+    """A weights file, or the training run's folder that holds it as `name`."""
+    path = Path(path)
+    return path / name if path.is_dir() else path
+
+
 class Fusion:
     """The two trained networks and the projection between them."""
 
     def __init__(self, voxelnet_weights, classifier_weights, config=None, precision="fp32", device="auto"):
-        voxelnet_weights, classifier_weights = Path(voxelnet_weights), Path(classifier_weights)
-        if not voxelnet_weights.is_file():
-            raise UserError(f"VoxelNet weights {voxelnet_weights} not found: train them with "
+        voxelnet_file = in_run(voxelnet_weights, "voxelnet.weights.h5")
+        if not voxelnet_file.is_file():
+            raise UserError(f"VoxelNet weights {voxelnet_file} not found: train them with "
                             "`python -m voxelnet_keras.train --out runs/voxelnet ...`, pass --voxelnet-weights, "
                             "or try `python fusion.py --demo --frame 000123`")
-        classifier_file = classifier_weights / "classifier.pth" if classifier_weights.is_dir() else classifier_weights
+        classifier_file = in_run(classifier_weights, "classifier.pth")
         if not classifier_file.is_file():
             raise UserError(f"classifier weights {classifier_file} not found: train them with "
                             "`python -m resnet_fastai.train --out runs/classifier ...`, pass --classifier-weights, "
                             "or try `python fusion.py --demo --frame 000123`")
-        self.config = load_config(config or weights_config(voxelnet_weights))
+        self.weights = {"voxelnet": voxelnet_file, "classifier": classifier_file}      # the files loaded
+        self.config = load_config(config or weights_config(voxelnet_file))
         share_gpu()
         from voxelnet_keras.predict import Detector
         from resnet_fastai import Classifier
         try:
-            self.detector = Detector(self.config, voxelnet_weights, precision)
+            self.detector = Detector(self.config, voxelnet_file, precision)
             self.classifier = Classifier.load(classifier_file, device=device, precision=precision)
             self.precision = "+".join(dict.fromkeys((self.detector.precision, self.classifier.precision)))
         except (FileNotFoundError, ValueError) as err:

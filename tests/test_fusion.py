@@ -62,8 +62,9 @@ def test_rerunning_a_split_on_the_same_out_fuses_no_frame_twice(fused, small_run
     out = tmp_path / "again"
     shutil.copytree(fused, out)
     before = {f.name: f.stat().st_mtime_ns for f in out.glob("0*")}
-    proc = fusion_cli("--split", "sample", "--data-root", sample_root, "--voxelnet-weights",
-                      small_run / "voxelnet.weights.h5", "--classifier-weights", sample_classifier, "--out", out,
+    # the same weights named the other way (a run folder for a file and a file for a run folder)
+    proc = fusion_cli("--split", "sample", "--data-root", sample_root, "--voxelnet-weights", small_run,
+                      "--classifier-weights", sample_classifier / "classifier.pth", "--out", out,
                       "--score-threshold", "0.05", "--eval")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "6 of 6 frames already complete" in proc.stdout
