@@ -162,6 +162,8 @@ USER_ERRORS = [
                                               "sample", "--strategy", "multiworker", "--out", "{out}"], "needs TF_CONFIG"),
     ("predict: no weights", ["-m", "voxelnet_keras.predict", "--weights", "{bad}/none.weights.h5", "--data-root",
                              "{sample}", "--split", "sample", "--out", "{out}"], "not found"),
+    ("predict: weights a folder", ["-m", "voxelnet_keras.predict", "--weights", "{bad}", "--data-root", "{sample}",
+                                   "--split", "sample", "--out", "{out}"], "is a folder: pass the .weights.h5 file in it"),
     ("predict: no data root", ["-m", "voxelnet_keras.predict", "--weights", "{bad}/none.weights.h5", "--data-root",
                                "{bad}/nowhere", "--split", "sample", "--out", "{out}"], "does not exist"),
     ("classifier: no crops", ["-m", "resnet_fastai.train", "--crops", "{bad}/crops", "--out", "{out}"],

@@ -54,6 +54,9 @@ class Detector:
 
     def __init__(self, config, weights, precision="fp32"):
         weights = Path(weights)
+        if weights.is_dir():
+            raise FileNotFoundError(f"VoxelNet weights {weights} is a folder: pass the .weights.h5 file in it "
+                                    "(a training run writes voxelnet.weights.h5)")
         if not weights.is_file():                        # before TensorFlow loads: say it at once
             raise FileNotFoundError(f"VoxelNet weights {weights} not found "
                                     "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
