@@ -79,7 +79,7 @@ def unfinished(voxelnet_run, classifier_run):
 def predict_split(fusion, data, todo, lidar, fused):
     """Each frame of `todo` read and detected once: VoxelNet's class-agnostic boxes to `lidar`
     (Table 3.1) and, where `fused` lacks the frame, the classes of the same boxes to `fused`.
-    Returns the median seconds a frame took to read and detect (the first frame left out)."""
+    Returns the seconds each frame took to read and detect, the first (which traces the network) left out."""
     totals = []
     for frame_id in tqdm(todo, desc="VoxelNet and fusion", unit="frame"):
         timing = {}
@@ -90,7 +90,7 @@ def predict_split(fusion, data, todo, lidar, fused):
         if not (fused / f"{frame_id}.txt").is_file():
             seen = fusion.classify(dataclasses.replace(frame, image=data.image(frame_id)), detections)
             kitti.write_labels(fused / f"{frame_id}.txt", seen.objects())
-    return float(np.median(totals[1:] or totals))
+    return totals[1:] or totals
 
 
 def results(voxelnet_run, classifier_run, data, ids, out, device="auto"):
@@ -103,7 +103,9 @@ def results(voxelnet_run, classifier_run, data, ids, out, device="auto"):
         fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, str(voxelnet_run / "config.json"),
                         device=device)
         seconds = predict_split(fusion, data, todo, lidar, fused)
-        write_text_atomic(lidar / "timing.json", json.dumps({"ms": 1000 * seconds}))
+        timing = lidar / "timing.json"             # the median of the pass that timed the most frames
+        if len(seconds) >= (json.loads(timing.read_text()).get("frames", 0) if timing.is_file() else 0):
+            write_text_atomic(timing, json.dumps({"ms": 1000 * float(np.median(seconds)), "frames": len(seconds)}))
     return lidar, fused
 
 

@@ -195,6 +195,8 @@ def test_paper_tables_from_real_runs(small_run, sample_classifier, sample_root, 
     assert "VoxelNet and fusion: 100%" in again.stderr and "2/2" in again.stderr
     assert sorted(p.stem for p in lidar.glob("*.txt")) == sorted(p.stem for p in fused.glob("*.txt")) == every
     assert {p.name: p.read_text() for p in fused.glob("*.txt")} == kept
+    # Table 3.1's time stays the median of the pass that timed the most frames (5 here, not the rerun's 1)
+    assert json.loads((lidar / "timing.json").read_text())["frames"] == 5
     assert json.loads((tmp_path / "tables.json").read_text())["fused"] == tables["fused"]
 
 
@@ -207,7 +209,8 @@ def test_paper_tables_detect_each_frame_once_for_both_tables(small_run, sample_c
     detect = fusion.detector.detect
     fusion.detector.detect = lambda frame, **kw: calls.append(frame.id) or detect(frame, **kw)
     ids = ["000001", "000004"]
-    assert predict_split(fusion, sample, ids, tmp_path / "lidar", tmp_path / "fused") > 0
+    seconds = predict_split(fusion, sample, ids, tmp_path / "lidar", tmp_path / "fused")
+    assert len(seconds) == 1 and seconds[0] > 0                     # the first frame's trace not counted
     assert calls == ids
     for frame_id in ids:
         lidar = kitti.read_labels(tmp_path / "lidar" / f"{frame_id}.txt", need_score=True)
