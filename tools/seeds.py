@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kitti.cli import command_parser, fail, out_folder, random_seed
+from kitti.cli import command_parser, fail, out_folder, positive_int, random_seed
 from kitti.eval import (PAPER, PAPER_DONTCARE_OVERLAP, average_precision, evaluate_frames, flatten, load_folders,
                         precision_curves, score_separation, too_hard_for)
 from kitti.io import write_text_atomic
-from voxelnet_keras.config import PRECISIONS
+from voxelnet_keras.config import PRECISIONS, load_config
 
 CANDIDATE_SCORE = 0.05          # predicted boxes kept for choosing the threshold and for the AUROC
 THRESHOLD_STEP = 0.01           # the grid the threshold is chosen on
@@ -176,10 +176,12 @@ def main(argv=None):
                    "BatchNorm) on --config's trained weights: a recipe that differs from --config in inference only")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="training and prediction precision (fp32 to compare seeds across CPUs; auto: kitti.hardware's rule)")
-    p.add_argument("--val-every", type=int, default=5, help="validate during training after every N-th epoch")
-    p.add_argument("--val-frames", type=int, default=30, help="frames of those validations (the last: all)")
+    p.add_argument("--val-every", type=positive_int, default=5, help="validate during training after every N-th epoch")
+    p.add_argument("--val-frames", type=positive_int, default=30, help="frames of those validations (the last: all)")
     args = p.parse_args(argv)
-    try:
+    try:                   # the configs and splits checked before the first seed trains
+        for config in filter(None, (args.config, args.inference_config)):
+            load_config(config)
         check_splits(args.data_root, (args.train_split, args.val_split, args.test_split))
         rows = [measure_seed(args, seed) for seed in args.seeds]
     except (FileNotFoundError, ValueError) as err:
