@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,10 @@ from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 from .config import PRECISIONS, load_config, training_precision
 from .history import COLUMNS, TENSORBOARD
+
+# loss.png is redrawn after an epoch when its last drawing is older than this, and after the last
+# epoch: an epoch of KITTI takes hours, but 50 epochs of six frames spent a fifth of their time drawing
+PLOT_SECONDS = 30
 
 
 def parse_args(argv=None):
@@ -197,6 +202,7 @@ def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chi
     history = [row for row in read_csv(out / "history.csv") if int(row["epoch"]) <= trainer.epochs_done]
     writer = tf.summary.create_file_writer(str(out / "tensorboard")) if chief else tf.summary.create_noop_writer()
     val_subset = val_subset_ids(val_ids, args.val_frames)
+    drawn = float("-inf")                     # when loss.png was last drawn
     for epoch in range(trainer.epochs_done + 1, epochs + 1):
         lr, frozen = learning_rate(train_cfg, epoch, epochs), batchnorm_frozen(train_cfg, epoch, epochs)
         print(f"Epoch {epoch}/{epochs} (lr {lr:g}, {trainer.replicas} replica(s) x micro-batch {trainer.micro} x "
@@ -221,7 +227,9 @@ def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chi
                 tf.summary.scalar(key, row[key], step=epoch)
         if chief:
             write_csv_atomic(out / "history.csv", history, COLUMNS)
-            plot_history(history, out / "loss.png")
+            if epoch == epochs or time.perf_counter() - drawn >= PLOT_SECONDS:
+                plot_history(history, out / "loss.png")
+                drawn = time.perf_counter()
         trainer.end_epoch(epoch)
 
 
