@@ -96,12 +96,12 @@ def predict_split(fusion, data, todo, lidar, fused):
 def results(voxelnet_run, classifier_run, data, ids, out, device="auto"):
     """The folders of VoxelNet's and the fused results for these weights (hashes of their bytes, so
     new weights never meet old results), the frames of `ids` missing from either predicted first."""
-    lidar = out / "voxelnet_results" / weights_key(voxelnet_run / "voxelnet.weights.h5")
-    fused = out / "fused_results" / weights_key(voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth")
+    voxelnet, classifier = voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth"
+    lidar = out / "voxelnet_results" / weights_key(voxelnet)
+    fused = out / "fused_results" / weights_key(voxelnet, classifier)
     todo = frames_to_do(ids, lidar, fused)
     if todo:
-        fusion = Fusion(voxelnet_run / "voxelnet.weights.h5", classifier_run, str(voxelnet_run / "config.json"),
-                        device=device)
+        fusion = Fusion(voxelnet, classifier, device=device)          # the run's config.json, beside the weights
         seconds = predict_split(fusion, data, todo, lidar, fused)
         timing = lidar / "timing.json"             # the median of the pass that timed the most frames
         if len(seconds) >= (json.loads(timing.read_text()).get("frames", 0) if timing.is_file() else 0):

@@ -48,6 +48,12 @@ def prepare_run_dir(out, settings, overwrite, reset, free=()):
     return out
 
 
+def in_run(path, name):
+    """A weights file, or the training run's folder that holds it as `name`."""
+    path = Path(path)
+    return path / name if path.is_dir() else path
+
+
 def file_stamp(path):
     """A file's resolved path, size and modification time: what tells a result folder its inputs changed."""
     path = Path(path).resolve()

@@ -2,12 +2,12 @@
 the camera's view, each projected once into image_2, and the ResNet's class for every crop large
 enough to name."""
 import time
-from pathlib import Path
 
 import numpy as np
 
 from kitti.frame import in_memory_frame, read_frame
 from kitti.geometry import crop_box
+from kitti.runs import in_run
 from voxelnet_keras.config import load_config, weights_config
 
 from .fused_frame import FusedFrame
@@ -51,12 +51,6 @@ def share_gpu():
     from voxelnet_keras.backend import tf
     for gpu in tf.config.list_physical_devices("GPU"):
         tf.config.experimental.set_memory_growth(gpu, True)
-
-
-def in_run(path, name):
-    """A weights file, or the training run's folder that holds it as `name`."""
-    path = Path(path)
-    return path / name if path.is_dir() else path
 
 
 class Fusion:

@@ -4,6 +4,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kitti.runs import in_run
+
 
 def pick_device(name="auto"):
     """"auto": CUDA where torch sees a GPU, else the CPU; "cuda" without one is an error."""
@@ -91,8 +93,7 @@ class Classifier:
         import torch
         from fastai.vision.all import create_vision_model
         from .recipe import ARCHS
-        path = Path(path)
-        weights = path / "classifier.pth" if path.is_dir() else path
+        weights = in_run(path, "classifier.pth")
         meta_path = weights.with_name("classifier.json")
         for needed in (weights, meta_path):
             if not needed.is_file():
