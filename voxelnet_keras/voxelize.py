@@ -18,7 +18,7 @@ def offsets_of(config):
 
 
 def voxel_shapes(config):
-    """The shape (None: the number of voxels K) and dtype of each of voxelize's arrays."""
+    """The shape (None: the number of voxels K) and dtype of each of voxelize's arrays (it casts to these)."""
     return {"features": ((None, config["max_points_per_voxel"], point_features(config)), "float32"),
             "coords": ((None, 3), "int32"), "num_points": ((None,), "int32")}
 
@@ -53,6 +53,7 @@ def voxelize(points, config, rng=None):
     features = np.zeros((len(first), T, point_features(config)), dtype=np.float32)
     features[voxel, rank, :4] = kept
     features[voxel, rank, 4:] = np.concatenate([offsets[o]() for o in offsets_of(config)], 1)
-    coords = idx[first][:, ::-1].astype(np.int32)            # (z, y, x)
+    coords = idx[first][:, ::-1]                             # (z, y, x)
     big = num_points >= config["min_points_per_voxel"]
-    return {"features": features[big], "coords": coords[big], "num_points": num_points[big].astype(np.int32)}
+    arrays = {"features": features[big], "coords": coords[big], "num_points": num_points[big]}
+    return {k: arrays[k].astype(dtype, copy=False) for k, (_, dtype) in voxel_shapes(config).items()}
