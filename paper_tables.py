@@ -31,6 +31,8 @@ from kitti.eval import format_class_recall
 from kitti.frame import read_frame
 from kitti.io import read_csv, write_text_atomic
 from late_fusion import Fusion, UserError
+from resnet_fastai.inference import WEIGHTS_NAME as CLASSIFIER_FILE
+from voxelnet_keras.runio import WEIGHTS_NAME as VOXELNET_FILE
 
 PAPER = {
     "table_3_1": {"easy": 75.52, "moderate": 54.73, "hard": 53.92, "inference_ms": 253},
@@ -96,7 +98,7 @@ def predict_split(fusion, data, todo, lidar, fused):
 def results(voxelnet_run, classifier_run, data, ids, out, device="auto"):
     """The folders of VoxelNet's and the fused results for these weights (hashes of their bytes, so
     new weights never meet old results), the frames of `ids` missing from either predicted first."""
-    voxelnet, classifier = voxelnet_run / "voxelnet.weights.h5", classifier_run / "classifier.pth"
+    voxelnet, classifier = voxelnet_run / VOXELNET_FILE, classifier_run / CLASSIFIER_FILE
     lidar = out / "voxelnet_results" / weights_key(voxelnet)
     fused = out / "fused_results" / weights_key(voxelnet, classifier)
     todo = frames_to_do(ids, lidar, fused)
@@ -181,8 +183,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     voxelnet_run, classifier_run, out = Path(args.voxelnet_run), Path(args.classifier_run), Path(args.out)
     try:
-        for path in (voxelnet_run / "voxelnet.weights.h5", voxelnet_run / "config.json",
-                     classifier_run / "metrics.json", classifier_run / "classifier.pth"):
+        for path in (voxelnet_run / VOXELNET_FILE, voxelnet_run / "config.json",
+                     classifier_run / "metrics.json", classifier_run / CLASSIFIER_FILE):
             if not path.is_file():
                 raise FileNotFoundError(f"{path} not found: is that a finished training run?")
         data = kitti.Dataset(args.data_root)

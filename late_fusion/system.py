@@ -8,7 +8,9 @@ import numpy as np
 from kitti.frame import in_memory_frame, read_frame
 from kitti.geometry import crop_box
 from kitti.runs import in_run
+from resnet_fastai.inference import WEIGHTS_NAME as CLASSIFIER_FILE
 from voxelnet_keras.config import load_config, weights_config
+from voxelnet_keras.runio import WEIGHTS_NAME as VOXELNET_FILE
 
 from .fused_frame import FusedFrame
 
@@ -57,12 +59,12 @@ class Fusion:
     """The two trained networks and the projection between them."""
 
     def __init__(self, voxelnet_weights, classifier_weights, config=None, precision="fp32", device="auto"):
-        voxelnet_file = in_run(voxelnet_weights, "voxelnet.weights.h5")
+        voxelnet_file = in_run(voxelnet_weights, VOXELNET_FILE)
         if not voxelnet_file.is_file():
             raise UserError(f"VoxelNet weights {voxelnet_file} not found: train them with "
                             "`python -m voxelnet_keras.train --out runs/voxelnet ...`, pass --voxelnet-weights, "
                             "or try `python fusion.py --demo --frame 000123`")
-        classifier_file = in_run(classifier_weights, "classifier.pth")
+        classifier_file = in_run(classifier_weights, CLASSIFIER_FILE)
         if not classifier_file.is_file():
             raise UserError(f"classifier weights {classifier_file} not found: train them with "
                             "`python -m resnet_fastai.train --out runs/classifier ...`, pass --classifier-weights, "

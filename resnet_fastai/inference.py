@@ -6,6 +6,8 @@ import numpy as np
 
 from kitti.runs import in_run
 
+WEIGHTS_NAME = "classifier.pth"                 # what a training run writes in its folder, classifier.json beside it
+
 
 def pick_device(name="auto"):
     """"auto": CUDA where torch sees a GPU, else the CPU; "cuda" without one is an error."""
@@ -93,7 +95,7 @@ class Classifier:
         import torch
         from fastai.vision.all import create_vision_model
         from .recipe import ARCHS
-        weights = in_run(path, "classifier.pth")
+        weights = in_run(path, WEIGHTS_NAME)
         meta_path = weights.with_name("classifier.json")
         for needed in (weights, meta_path):
             if not needed.is_file():

@@ -16,7 +16,7 @@ from kitti.io import write_atomic, write_csv_atomic, write_text_atomic
 from kitti.memory import keep_freed_memory
 from kitti.runs import prepare_run_dir
 
-from . import ARCH_NAMES
+from . import ARCH_NAMES, WEIGHTS_NAME
 from .distributed import broadcast_from_rank0, ddp, is_rank0, on_rank0_alone, start_processes, world
 
 PAPER_STAGE1_LR, PAPER_STAGE2_LR = "3e-3", "1e-6:1e-5"
@@ -209,7 +209,7 @@ def evaluate(learn):
 def save_classifier(learn, args, out):
     import torch
     weights = {k: v.float() if v.is_floating_point() else v for k, v in learn.model.state_dict().items()}
-    write_atomic(out / "classifier.pth", lambda tmp: torch.save(weights, tmp))
+    write_atomic(out / WEIGHTS_NAME, lambda tmp: torch.save(weights, tmp))
     meta = {"arch": args.arch, "classes": list(learn.dls.vocab), "presize": args.presize, "size": args.size,
             "normalize": {"mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225]}}
     write_text_atomic(out / "classifier.json", json.dumps(meta, indent=2))
@@ -300,7 +300,7 @@ def main(argv=None):
         return
     plot_confusion(cm, list(dls.vocab), out / "confusion_matrix.png")
     print(json.dumps({s: {k: metrics[s][k] for k in ("accuracy", "f1")} for s in ("stage1", "stage2")}))
-    print(f"classifier: {out / 'classifier.pth'}")
+    print(f"classifier: {out / WEIGHTS_NAME}")
 
 
 if __name__ == "__main__":

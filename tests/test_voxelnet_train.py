@@ -292,9 +292,9 @@ def test_frozen_batchnorm_epochs_train_the_weights_and_keep_the_averages(sample_
 
 def test_bench_times_trained_weights_with_the_config_beside_them(small_run, sample_root, tmp_path):
     """The bench's figures hold together: each stage timed, the floor the GFLOP over the measured
-    peak, and the run's own config.json taken with --weights (as predict takes it)."""
+    peak, and the run's own config.json taken with --weights, here the run's folder (as predict takes it)."""
     out = tmp_path / "bench.json"
-    proc = run("voxelnet_keras.bench", "--weights", str(small_run / "voxelnet.weights.h5"), "--data-root",
+    proc = run("voxelnet_keras.bench", "--weights", str(small_run), "--data-root",
                str(sample_root), "--split", "sample", "--repeats", "1", "--no-train-step", "--precision", "fp32",
                "--json", str(out))
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -321,11 +321,12 @@ def test_predict_writes_kitti_results(small_run, sample_root, tmp_path):
     for f in files:
         for line in f.read_text().splitlines():
             assert len(line.split()) == 16
-    # The same --out again: no frame is redone (the files stay as they were); another threshold redoes all.
+    # The same --out again, the weights named by their run folder: the same file, so no frame is redone
+    # (the files stay as they were); another threshold redoes all.
     written = {f.name: f.stat().st_mtime_ns for f in files}
     (out / "000003.txt").unlink()                      # as if a run had died before writing it ...
     (out / "done.log").write_text("".join(f"{i:06d}\n" for i in range(6) if i != 3))
-    again = run("voxelnet_keras.predict", "--weights", str(small_run / "voxelnet.weights.h5"), "--config", "small",
+    again = run("voxelnet_keras.predict", "--weights", str(small_run), "--config", "small",
                 "--data-root", str(sample_root), "--split", "sample", "--out", str(out), "--score-threshold", "0.05")
     assert again.returncode == 0 and "5 of 6 frames already complete" in again.stdout
     assert {f.name: f.stat().st_mtime_ns for f in sorted(out.glob("*.txt")) if f.stem != "000003"} == \

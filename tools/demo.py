@@ -10,6 +10,8 @@ import time
 from pathlib import Path
 
 from kitti.io import write_text_atomic
+from resnet_fastai.inference import WEIGHTS_NAME as CLASSIFIER_FILE
+from voxelnet_keras.runio import WEIGHTS_NAME as VOXELNET_FILE
 
 REPO = Path(__file__).resolve().parent.parent
 CACHE = REPO / ".cache" / "demo"
@@ -48,19 +50,19 @@ def prepare_demo(cache=CACHE):
         print(f"demo: writing {FRAMES} synthetic KITTI frames to {data}")
         from kitti import synth
         synth.generate(data, FRAMES, seed=0, progress=True, scenes="simple")
-    if not (voxelnet / "voxelnet.weights.h5").is_file() or not (voxelnet / "done").is_file():
+    if not (voxelnet / VOXELNET_FILE).is_file() or not (voxelnet / "done").is_file():
         print("demo: training the demo VoxelNet on the synthetic train split")
         from voxelnet_keras import train
         train.main(["--data-root", str(data), "--out", str(voxelnet), *VOXELNET_ARGS])
         (voxelnet / "done").touch()
-    if not (classifier / "classifier.pth").is_file():
+    if not (classifier / CLASSIFIER_FILE).is_file():
         print("demo: cropping the synthetic train split and training a small classifier")
         from resnet_fastai import crops as crop_tool, train as clf_train
         shutil.rmtree(crops, ignore_errors=True)
         crop_tool.make_crops(data, "train", crops, per_class=200, seed=0)
         clf_train.main(["--crops", str(crops), "--out", str(classifier), *CLASSIFIER_ARGS])
-    paths = {"data_root": str(data), "voxelnet": str(voxelnet / "voxelnet.weights.h5"),
-             "classifier": str(classifier / "classifier.pth")}
+    paths = {"data_root": str(data), "voxelnet": str(voxelnet / VOXELNET_FILE),
+             "classifier": str(classifier / CLASSIFIER_FILE)}
     write_text_atomic(stamp, json.dumps({**paths, "version": DEMO_VERSION,
                                          "seconds": round(time.perf_counter() - start, 1)}, indent=2))
     return {k: Path(v) for k, v in paths.items()}

@@ -75,7 +75,8 @@ def main(argv=None):
                        "frame with its labels.",
                        "python -m tools.real_frames --weights R/seed0/voxelnet.weights.h5 --data-root "
                        "../shared/kitti_sample --split sample --threshold 0.45 --out docs/real_frames")
-    p.add_argument("--weights", required=True, help="a .weights.h5 of voxelnet_keras.train (config.json beside it)")
+    p.add_argument("--weights", required=True, help="a .weights.h5 of voxelnet_keras.train (config.json beside it), "
+                   "or its run folder")
     p.add_argument("--data-root", required=True, help="KITTI root of the real frames")
     p.add_argument("--split", required=True, help="ImageSets name or a file of frame ids")
     p.add_argument("--threshold", type=probability, required=True, help="the score threshold val chose")

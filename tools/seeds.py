@@ -27,6 +27,7 @@ from kitti.eval import (PAPER, PAPER_DONTCARE_OVERLAP, average_precision, evalua
                         precision_curves, score_separation, too_hard_for)
 from kitti.io import write_text_atomic
 from voxelnet_keras.config import PRECISIONS, load_config
+from voxelnet_keras.runio import WEIGHTS_NAME
 
 CANDIDATE_SCORE = 0.05          # predicted boxes kept for choosing the threshold and for the AUROC
 THRESHOLD_STEP = 0.01           # the grid the threshold is chosen on
@@ -132,7 +133,7 @@ def check_splits(root, splits):
 
 def measure_seed(args, seed):
     folder = Path(args.out) / f"seed{seed}"
-    weights = folder / "voxelnet.weights.h5"
+    weights = folder / WEIGHTS_NAME
     run("voxelnet_keras.train", "--config", args.config, "--data-root", args.data_root, "--split", args.train_split,
         "--val-split", args.val_split, "--val-every", args.val_every, "--val-frames", args.val_frames,
         "--out", folder, "--seed", seed, "--precision", args.precision)

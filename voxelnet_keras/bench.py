@@ -223,7 +223,8 @@ def main(argv=None):
     p.add_argument("--split", default="sample", help="ImageSets name or a file of frame ids")
     p.add_argument("--precision", choices=PRECISIONS, default="auto", help=f"compute precision; {PRECISION_AUTO}")
     p.add_argument("--middle", choices=["dense", "sparse"], help="middle layers (default: the config's)")
-    p.add_argument("--weights", help="trained weights (default: a freshly initialised model; the cost is the same)")
+    p.add_argument("--weights", help="trained weights, or their run folder (default: a freshly initialised model; "
+                   "the cost is the same)")
     p.add_argument("--repeats", type=positive_int, default=2, help="runs of each frame")
     p.add_argument("--no-train-step", action="store_true", help="skip timing a training step")
     p.add_argument("--json", type=out_file, required=True, help="write the figures here")

@@ -110,8 +110,10 @@ def upgrade(config, where):
 
 
 def weights_config(weights):
-    """The config a run trained its weights with: config.json beside them, else `paper`."""
-    beside = Path(weights).with_name("config.json")
+    """The config a run trained its weights (a file or its run folder) with: config.json beside them, else `paper`."""
+    from kitti.runs import in_run
+    from .runio import WEIGHTS_NAME
+    beside = in_run(weights, WEIGHTS_NAME).with_name("config.json")
     return str(beside) if beside.is_file() else "paper"
 
 

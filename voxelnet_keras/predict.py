@@ -1,6 +1,6 @@
 """Run a trained VoxelNet over a split and write KITTI result files (type `Object`).
 
-python -m voxelnet_keras.predict --weights W --config paper --data-root R --split S --out DIR
+python -m voxelnet_keras.predict --weights W|RUN --config paper --data-root R --split S --out DIR
     [--score-threshold X] [--precision fp32|bf16|fp16]
 """
 import os
@@ -53,10 +53,9 @@ class Detector:
     """A VoxelNet with its config and anchors: LiDAR cloud -> kitti.Detections, timed by stage."""
 
     def __init__(self, config, weights, precision="fp32"):
-        weights = Path(weights)
-        if weights.is_dir():
-            raise FileNotFoundError(f"VoxelNet weights {weights} is a folder: pass the .weights.h5 file in it "
-                                    "(a training run writes voxelnet.weights.h5)")
+        from kitti.runs import in_run
+        from .runio import WEIGHTS_NAME
+        self.weights = weights = in_run(weights, WEIGHTS_NAME)          # a file, or the run folder holding it
         if not weights.is_file():                        # before TensorFlow loads: say it at once
             raise FileNotFoundError(f"VoxelNet weights {weights} not found "
                                     "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
@@ -110,7 +109,7 @@ def main(argv=None):
                        "(type Object, the VoxelNet score last).",
                        "python -m voxelnet_keras.predict --weights runs/voxelnet/voxelnet.weights.h5 "
                        "--data-root data/kitti --split val --out results/voxelnet")
-    p.add_argument("--weights", required=True, help="a .weights.h5 file written by voxelnet_keras.train")
+    p.add_argument("--weights", required=True, help="a .weights.h5 file written by voxelnet_keras.train, or its run folder")
     p.add_argument("--config", help="config name or JSON (default: config.json beside the weights, else paper)")
     p.add_argument("--data-root", required=True, help="KITTI root holding training/ and ImageSets/")
     p.add_argument("--split", required=True, help="ImageSets name or a file of frame ids")
@@ -132,7 +131,7 @@ def main(argv=None):
     except (FileNotFoundError, ValueError) as err:
         fail(err)
     out = Path(args.out)
-    log = ResultLog(out, {"command": "voxelnet_keras.predict", "weights": file_stamp(args.weights), "config": config,
+    log = ResultLog(out, {"command": "voxelnet_keras.predict", "weights": file_stamp(detector.weights), "config": config,
                           "data_root": str(Path(args.data_root).resolve()), "part": data.part.name,
                           "score_threshold": args.score_threshold, "precision": detector.precision})
     written, ids = len(ids), log.todo(ids)

@@ -1,5 +1,7 @@
-"""Run folders: the atomic write of the weights (CSV files go through kitti.io)."""
+"""Run folders: the weights' file name, and their atomic write (CSV files go through kitti.io)."""
 from kitti.io import write_atomic
+
+WEIGHTS_NAME = "voxelnet.weights.h5"           # what a training run writes in its folder (kitti.runs.in_run)
 
 
 def save_weights_atomic(model, path):

@@ -23,6 +23,7 @@ from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 from .config import PRECISIONS, load_config, training_precision
 from .history import COLUMNS, TENSORBOARD
+from .runio import WEIGHTS_NAME, save_weights_atomic
 
 # loss.png is redrawn after an epoch when its last drawing is older than this, and after the last
 # epoch: an epoch of KITTI takes hours, but 50 epochs of six frames spent a fifth of their time drawing
@@ -187,7 +188,7 @@ def main(argv=None):
         shutil.rmtree(trainer.manager.directory, ignore_errors=True)
     # the same on every worker when the replicas are in sync
     print(f"weights checksum {sum(float(np.abs(v.numpy()).sum()) for v in trainer.model.trainable_weights):.10g}")
-    print(f"weights: {out / 'voxelnet.weights.h5'}")
+    print(f"weights: {out / WEIGHTS_NAME}")
 
 
 def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chief):
@@ -197,7 +198,6 @@ def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chi
     from kitti.io import read_csv, write_csv_atomic
     from .backend import tf
     from .plots import plot_history
-    from .runio import save_weights_atomic
     train_cfg, threshold = trainer.config["train"], trainer.threshold
     history = [row for row in read_csv(out / "history.csv") if int(row["epoch"]) <= trainer.epochs_done]
     writer = tf.summary.create_file_writer(str(out / "tensorboard")) if chief else tf.summary.create_noop_writer()
@@ -215,7 +215,7 @@ def run_epochs(trainer, args, source, ids, val_source, val_ids, epochs, out, chi
             with trainer.averaged():        # validation scores, and inference runs on, the moving average
                 if validated:
                     row.update(trainer.validate(val_source, val_ids if epoch == epochs else val_subset))
-                save_weights_atomic(trainer.model, out / "voxelnet.weights.h5")
+                save_weights_atomic(trainer.model, out / WEIGHTS_NAME)
         if validated:
             print(f"  val_loss {row['val_loss']:.4f}  val_cls {row['val_cls_loss']:.4f}  val_reg {row['val_reg_loss']:.4f}"
                   f"  val positives' mean score {row['val_pos_score']:.3f}, negatives above {threshold:g}: "
