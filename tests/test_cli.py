@@ -238,16 +238,25 @@ BAD_VALUES = [   # values of the wrong kind or outside their range, refused befo
                                     "--data-root", "{sample}", "--split", "sample", "--out", "{bad}/afile"], "is a file"),
 ]
 USER_ERRORS += BAD_VALUES
-# these start TensorFlow before they can tell (about 23 s each on a 2-core CPU): in the slow set
-STARTS_TENSORFLOW = {"train: batch and accumulation", "train: multiworker without TF_CONFIG", "bench: no data root",
-                     "bench: weights that are not HDF5"}
+FRAMEWORKS = ("tensorflow", "keras", "torch", "torchvision", "fastai")
 
 
-@pytest.mark.parametrize("case, args, needle", [
-    pytest.param(*c, id=c[0], marks=[pytest.mark.slow] if c[0] in STARTS_TENSORFLOW else []) for c in USER_ERRORS])
+def run_without_frameworks(args):
+    """`run(args)` with the frameworks unimportable (None in sys.modules): what the command says
+    before it would load one (seconds on a laptop, 10-30 s on a 2-core CPU)."""
+    block = f"import runpy, sys; sys.modules.update(dict.fromkeys({FRAMEWORKS!r})); "
+    if args[0] == "-m":
+        code, args = block + f"runpy.run_module({args[1]!r}, run_name='__main__', alter_sys=True)", args[2:]
+    else:
+        code, args = block + f"sys.argv[0] = {args[0]!r}; runpy.run_path({args[0]!r}, run_name='__main__')", args[1:]
+    return run(["-c", code, *args])
+
+
+@pytest.mark.parametrize("case, args, needle", [pytest.param(*c, id=c[0]) for c in USER_ERRORS])
 def test_user_errors_are_one_line_exit_2_and_write_nothing(case, args, needle, bad, sample_root, tmp_path):
+    """Each is said in one line, exit 2, before TensorFlow or torch loads and before --out is made."""
     out = tmp_path / "out"
-    proc = run([a.format(bad=bad, sample=sample_root, out=out) for a in args])
+    proc = run_without_frameworks([a.format(bad=bad, sample=sample_root, out=out) for a in args])
     _one_line_exit_2(proc, needle)
     assert "Traceback" not in proc.stderr
     if not case.startswith("eval"):

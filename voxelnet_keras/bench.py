@@ -85,17 +85,18 @@ def matmul_peak_tflops(precision, n=4096, repeats=5):
 
 
 def bench_model(config, weights, precision):
-    """The model and anchors to time: the trained ones of `weights` (loaded as predict loads them), else
-    a freshly initialised model, which costs the same."""
-    from .anchors import make_anchors
-    from .model import build_model
-    from .precision import set_precision
+    """The model, anchors and precision (`auto` resolved) to time: the trained model of `weights`
+    (loaded as predict loads it, the file checked before TensorFlow loads), else a freshly
+    initialised model, which costs the same."""
     from .predict import Detector
     if weights:
         detector = Detector(config, weights, precision)
-        return detector.model, detector.anchors
-    set_precision(precision)
-    return build_model(config), make_anchors(config)
+        return detector.model, detector.anchors, detector.precision
+    from .anchors import make_anchors
+    from .model import build_model
+    from .precision import set_precision
+    precision = set_precision(precision)
+    return build_model(config), make_anchors(config), precision
 
 
 def time_inference(config, model, anchors, data, ids, repeats):
@@ -230,10 +231,8 @@ def main(argv=None):
     p.add_argument("--json", type=out_file, required=True, help="write the figures here")
     args = p.parse_args(argv)
     from .config import grid_shape, load_config, weights_config
-    from .precision import resolve_precision
     args.config = args.config or (weights_config(args.weights) if args.weights else "paper")
-    args.precision = resolve_precision(args.precision)
-    try:
+    try:                                  # the config and frames checked before TensorFlow loads
         config = load_config(args.config)
         if args.middle:
             config["middle"] = args.middle
@@ -241,7 +240,7 @@ def main(argv=None):
         ids = data.ids(args.split)
         for frame in ids:
             data.check_frame(frame, labels=False)
-        model, anchors = bench_model(config, args.weights, args.precision)
+        model, anchors, args.precision = bench_model(config, args.weights, args.precision)
     except (FileNotFoundError, ValueError) as err:         # KittiFormatError is a ValueError; weights that do not load
         fail(err)
     ms, sizes = time_inference(config, model, anchors, data, ids, args.repeats)

@@ -7,18 +7,22 @@ loop is the same for all three (train.py)."""
 import json
 import os
 
-from .backend import tf
-
 STRATEGIES = ("default", "mirrored", "multiworker")
 
 
-def make_strategy(name):
+def check_strategy(name):
+    """What the strategy needs of this process's environment, said before TensorFlow loads."""
     if name not in STRATEGIES:
         raise ValueError(f"--strategy is one of {', '.join(STRATEGIES)}, not {name!r}")
+    if name == "multiworker" and "TF_CONFIG" not in os.environ:
+        raise ValueError("--strategy multiworker needs TF_CONFIG (the cluster and this worker's task); "
+                         "see docs/kitti.md, 'More than one GPU'")
+
+
+def make_strategy(name):
+    from .backend import tf
+    check_strategy(name)
     if name == "multiworker":
-        if "TF_CONFIG" not in os.environ:
-            raise ValueError("--strategy multiworker needs TF_CONFIG (the cluster and this worker's task); "
-                             "see docs/kitti.md, 'More than one GPU'")
         return tf.distribute.MultiWorkerMirroredStrategy()
     if name == "default":
         return tf.distribute.get_strategy()
@@ -31,6 +35,7 @@ def make_strategy(name):
 def worker(strategy):
     """(this worker's index, number of workers) from TF_CONFIG; a chief task, if listed, is 0.
     One machine is worker 0 of 1."""
+    from .backend import tf
     if not isinstance(strategy, tf.distribute.MultiWorkerMirroredStrategy):
         return 0, 1
     config = json.loads(os.environ["TF_CONFIG"])

@@ -62,6 +62,9 @@ class Detector:
         if not weights.name.endswith(".weights.h5"):      # Keras 3 reads any other .h5 as a legacy whole model
             raise ValueError(f"VoxelNet weights {weights}: the file name must end in .weights.h5, as training "
                              "writes it (Keras 3 reads other names as another format); rename or link the file")
+        import h5py
+        if not h5py.is_hdf5(weights):
+            raise ValueError(f"VoxelNet weights {weights}: cannot read the file (not HDF5: no HDF5 signature)")
         from .backend import tf
         from .anchors import make_anchors
         from .model import build_model

@@ -22,6 +22,7 @@ from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, p
 from kitti.io import write_text_atomic
 from kitti.runs import prepare_run_dir
 from .config import PRECISIONS, load_config, training_precision
+from .distribute import STRATEGIES, check_strategy
 from .history import COLUMNS, TENSORBOARD
 from .runio import WEIGHTS_NAME, save_weights_atomic
 
@@ -61,7 +62,7 @@ def parse_args(argv=None):
                         f"config); {PRECISION_AUTO}")
     p.add_argument("--seed", type=random_seed, default=0, help="seed of the weights, the frame order and the augmentation")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an --out made with another config")
-    p.add_argument("--strategy", choices=["default", "mirrored", "multiworker"], default="default",
+    p.add_argument("--strategy", choices=STRATEGIES, default="default",
                    help="tf.distribute: one device; MirroredStrategy over this machine's GPUs; or "
                         "MultiWorkerMirroredStrategy across the machines in TF_CONFIG. The effective batch "
                         "stays --batch-size: replicas x micro-batches x accumulation")
@@ -137,6 +138,8 @@ def main(argv=None):
     try:            # everything is checked before anything is written to --out, and before TensorFlow loads
         config = load_config(args.config)
         precision = training_precision(config, args.precision)
+        check_strategy(args.strategy)
+        batch_plan(config["train"], args.batch_size, args.accum_steps)      # on one replica: what fails there fails on more
         source = FrameSource(args.data_root, config, augment=not args.no_augment, seed=args.seed)
         ids = check_frames(source.data, args.split)
         source.fill_bank(ids)
