@@ -10,7 +10,7 @@ from kitti.geometry import crop_box
 from kitti.runs import in_run
 from resnet_fastai.inference import WEIGHTS_NAME as CLASSIFIER_FILE
 from voxelnet_keras.config import load_config, weights_config
-from voxelnet_keras.runio import WEIGHTS_NAME as VOXELNET_FILE
+from voxelnet_keras.runio import WEIGHTS_NAME as VOXELNET_FILE, weights_file
 
 from .fused_frame import FusedFrame
 
@@ -64,6 +64,10 @@ class Fusion:
             raise UserError(f"VoxelNet weights {voxelnet_file} not found: train them with "
                             "`python -m voxelnet_keras.train --out runs/voxelnet ...`, pass --voxelnet-weights, "
                             "or try `python fusion.py --demo --frame 000123`")
+        try:
+            weights_file(voxelnet_file)              # its name and format, checked before TensorFlow loads
+        except ValueError as err:
+            raise UserError(str(err)) from None
         classifier_file = in_run(classifier_weights, CLASSIFIER_FILE)
         if not classifier_file.is_file():
             raise UserError(f"classifier weights {classifier_file} not found: train them with "

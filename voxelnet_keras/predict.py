@@ -53,18 +53,8 @@ class Detector:
     """A VoxelNet with its config and anchors: LiDAR cloud -> kitti.Detections, timed by stage."""
 
     def __init__(self, config, weights, precision="fp32"):
-        from kitti.runs import in_run
-        from .runio import WEIGHTS_NAME
-        self.weights = weights = in_run(weights, WEIGHTS_NAME)          # a file, or the run folder holding it
-        if not weights.is_file():                        # before TensorFlow loads: say it at once
-            raise FileNotFoundError(f"VoxelNet weights {weights} not found "
-                                    "(train them with `python -m voxelnet_keras.train ... --out RUN`)")
-        if not weights.name.endswith(".weights.h5"):      # Keras 3 reads any other .h5 as a legacy whole model
-            raise ValueError(f"VoxelNet weights {weights}: the file name must end in .weights.h5, as training "
-                             "writes it (Keras 3 reads other names as another format); rename or link the file")
-        import h5py
-        if not h5py.is_hdf5(weights):
-            raise ValueError(f"VoxelNet weights {weights}: cannot read the file (not HDF5: no HDF5 signature)")
+        from .runio import weights_file
+        self.weights = weights = weights_file(weights)          # a file, or the run folder holding it
         from .backend import tf
         from .anchors import make_anchors
         from .model import build_model
