@@ -1,10 +1,12 @@
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = Path(os.environ.get("KITTI_SAMPLE", REPO.parent / "shared" / "kitti_sample"))
@@ -117,16 +119,36 @@ def fusion_cli(*args):
                           timeout=600)
 
 
+def built_once(tmp_path_factory, worker_id, name, build):
+    """The folder `build(folder)` fills, built once a session: under pytest-xdist the first worker to ask
+    builds it while another that asks waits on a file lock, then both use it (a build that fails leaves
+    no mark, so the next to ask builds it again and fails with its own message)."""
+    if worker_id == "master":                                 # one process: nothing to share
+        folder = tmp_path_factory.mktemp(name)
+        build(folder)
+        return folder
+    folder = tmp_path_factory.getbasetemp().parent / name       # the session's, shared by its workers
+    with FileLock(f"{folder}.lock"):
+        if not (folder / ".built").is_file():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            build(folder)
+            (folder / ".built").touch()
+    return folder
+
+
 @pytest.fixture(scope="session")
 @trains
-def small_run(sample_root, tmp_path_factory):
-    """The `small` VoxelNet trained for 8 epochs on the six real sample frames."""
-    out = tmp_path_factory.mktemp("voxelnet") / "run"
+def small_run(sample_root, tmp_path_factory, worker_id):
+    """The `small` VoxelNet trained for 8 epochs on the six real sample frames (once for both test workers)."""
+    return built_once(tmp_path_factory, worker_id, "small_voxelnet", lambda folder: train_small(sample_root, folder / "run")) / "run"
+
+
+def train_small(sample_root, out):
     proc = run_module("voxelnet_keras.train", "--config", "small", "--data-root", str(sample_root), "--split",
                       "sample", "--val-split", "sample", "--out", str(out), "--epochs", "8", "--batch-size", "2",
                       "--no-augment")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return out
 
 
 @pytest.fixture(scope="session")
