@@ -8,7 +8,7 @@ import numpy as np
 from kitti.frame import in_memory_frame, read_frame
 from kitti.geometry import crop_box
 from kitti.runs import in_run
-from resnet_fastai.inference import WEIGHTS_NAME as CLASSIFIER_FILE
+from resnet_fastai.inference import WEIGHTS_NAME as CLASSIFIER_FILE, run_files
 from voxelnet_keras.config import load_config, weights_config
 from voxelnet_keras.runio import WEIGHTS_NAME as VOXELNET_FILE, weights_file
 
@@ -64,15 +64,16 @@ class Fusion:
             raise UserError(f"VoxelNet weights {voxelnet_file} not found: train them with "
                             "`python -m voxelnet_keras.train --out runs/voxelnet ...`, pass --voxelnet-weights, "
                             "or try `python fusion.py --demo --frame 000123`")
-        try:
-            weights_file(voxelnet_file)              # its name and format, checked before TensorFlow loads
-        except ValueError as err:
-            raise UserError(str(err)) from None
         classifier_file = in_run(classifier_weights, CLASSIFIER_FILE)
         if not classifier_file.is_file():
             raise UserError(f"classifier weights {classifier_file} not found: train them with "
                             "`python -m resnet_fastai.train --out runs/classifier ...`, pass --classifier-weights, "
                             "or try `python fusion.py --demo --frame 000123`")
+        try:                        # the files' names and formats, checked before either framework loads
+            weights_file(voxelnet_file)
+            run_files(classifier_file)
+        except (FileNotFoundError, ValueError) as err:
+            raise UserError(str(err)) from None
         self.weights = {"voxelnet": voxelnet_file, "classifier": classifier_file}      # the files loaded
         self.config = load_config(config or weights_config(voxelnet_file))
         share_gpu()

@@ -41,6 +41,20 @@ def read_meta(path, archs):
     return meta
 
 
+def run_files(path):
+    """A run folder or its classifier.pth -> (the weights file, its classifier.json read and
+    checked), before torch loads (FileNotFoundError, ValueError)."""
+    from . import ARCH_NAMES
+    weights = in_run(path, WEIGHTS_NAME)
+    meta_path = weights.with_name("classifier.json")
+    for needed in (weights, meta_path):
+        if not needed.is_file():
+            raise FileNotFoundError(f"classifier weights {weights}: {needed} not found (training writes "
+                                    "classifier.pth and classifier.json side by side: "
+                                    "`python -m resnet_fastai.train --crops CROPS --out RUN`)")
+    return weights, read_meta(meta_path, ARCH_NAMES)
+
+
 def resolve_precision(name, device):
     """"auto" (kitti.hardware's rule, as the VoxelNet side has it): bf16 on a CUDA GPU that has
     it, fp16 on an older one; on a CPU bf16 where it computes bf16 natively, else fp32."""
@@ -92,17 +106,10 @@ class Classifier:
         cuda or auto (see pick_device); `precision` bf16 or fp16 runs the network under autocast, auto
         as resolve_precision picks;
         `frozen` False keeps the eager module on a CPU too."""
+        weights, meta = run_files(path)
         import torch
         from fastai.vision.all import create_vision_model
         from .recipe import ARCHS
-        weights = in_run(path, WEIGHTS_NAME)
-        meta_path = weights.with_name("classifier.json")
-        for needed in (weights, meta_path):
-            if not needed.is_file():
-                raise FileNotFoundError(f"classifier weights {weights}: {needed} not found (training writes "
-                                        "classifier.pth and classifier.json side by side: "
-                                        "`python -m resnet_fastai.train --crops CROPS --out RUN`)")
-        meta = read_meta(meta_path, ARCHS)
         device = pick_device(device)
         model = create_vision_model(ARCHS[meta["arch"]], len(meta["classes"]), pretrained=False)
         try:
@@ -115,7 +122,7 @@ class Classifier:
         except Exception as err:  # missing keys, other shapes: another architecture or class count
             detail = str(err).strip().splitlines()[-1].strip()[:200]       # the first mismatch torch names
             raise ValueError(f"{weights}: does not fit the {meta['arch']} with {len(meta['classes'])} classes that "
-                             f"{meta_path.name} names ({detail})") from None
+                             f"classifier.json names ({detail})") from None
         return cls(model.to(device), meta["classes"], meta["presize"], meta["size"], precision=precision, frozen=frozen)
 
     def preprocess(self, images):

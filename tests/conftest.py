@@ -113,6 +113,22 @@ def stderr_lines(proc):
     return [line for line in proc.stderr.strip().splitlines() if line.strip() and not TENSORFLOW_LOG.match(line)]
 
 
+FRAMEWORKS = ("tensorflow", "keras", "torch", "torchvision", "fastai")
+
+
+def run_without_frameworks(args, timeout=120):
+    """python ARGS (`-m MODULE ...` or `SCRIPT ...`) from the repository root with the frameworks
+    unimportable (None in sys.modules): what a command says before it would load one (a second or
+    two on a laptop, 10-30 s on a 2-core CPU); loading one fails with ModuleNotFoundError."""
+    args = [str(a) for a in args]
+    block = f"import runpy, sys; sys.modules.update(dict.fromkeys({FRAMEWORKS!r})); "
+    if args[0] == "-m":
+        code, args = block + f"runpy.run_module({args[1]!r}, run_name='__main__', alter_sys=True)", args[2:]
+    else:
+        code, args = block + f"sys.argv[0] = {args[0]!r}; runpy.run_path({args[0]!r}, run_name='__main__')", args[1:]
+    return subprocess.run([sys.executable, "-c", code, *args], cwd=REPO, capture_output=True, text=True, timeout=timeout)
+
+
 def fusion_cli(*args):
     """python fusion.py ARGS in a subprocess from the repository root."""
     return subprocess.run([sys.executable, "fusion.py", *map(str, args)], cwd=REPO, capture_output=True, text=True,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import stderr_lines
+from conftest import run_without_frameworks, stderr_lines
 
 REPO = Path(__file__).resolve().parents[1]
 COMMANDS = {"python fusion.py": ["fusion.py"], "python paper_tables.py": ["paper_tables.py"],
@@ -238,18 +238,6 @@ BAD_VALUES = [   # values of the wrong kind or outside their range, refused befo
                                     "--data-root", "{sample}", "--split", "sample", "--out", "{bad}/afile"], "is a file"),
 ]
 USER_ERRORS += BAD_VALUES
-FRAMEWORKS = ("tensorflow", "keras", "torch", "torchvision", "fastai")
-
-
-def run_without_frameworks(args):
-    """`run(args)` with the frameworks unimportable (None in sys.modules): what the command says
-    before it would load one (seconds on a laptop, 10-30 s on a 2-core CPU)."""
-    block = f"import runpy, sys; sys.modules.update(dict.fromkeys({FRAMEWORKS!r})); "
-    if args[0] == "-m":
-        code, args = block + f"runpy.run_module({args[1]!r}, run_name='__main__', alter_sys=True)", args[2:]
-    else:
-        code, args = block + f"sys.argv[0] = {args[0]!r}; runpy.run_path({args[0]!r}, run_name='__main__')", args[1:]
-    return run(["-c", code, *args])
 
 
 @pytest.mark.parametrize("case, args, needle", [pytest.param(*c, id=c[0]) for c in USER_ERRORS])

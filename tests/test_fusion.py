@@ -11,7 +11,7 @@ import pytest
 
 import kitti
 from kitti.hardware import cpu_precision
-from conftest import fusion_cli, stderr_lines
+from conftest import fusion_cli, run_without_frameworks, stderr_lines
 from kitti.frame import Frame, read_frame
 from late_fusion import FusedFrame, crops_to_classify
 
@@ -130,6 +130,7 @@ def weights(small_run, sample_classifier):
     ("corrupt velodyne", "000001.bin"),
     ("corrupt calibration", "000001.txt"),
     ("corrupt image", "000001.png"),
+    ("classifier.json cut short", "classifier.json, line 2: not JSON"),
     ("cuda without a GPU", "--device cuda"),
 ])
 def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tmp_path):
@@ -143,6 +144,10 @@ def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tm
         args[args.index("--voxelnet-weights") + 1] = tmp_path / "best.h5"
     elif case == "missing classifier weights":
         args[args.index("--classifier-weights") + 1] = tmp_path / "nothing"
+    elif case == "classifier.json cut short":
+        classifier = args[args.index("--classifier-weights") + 1] = tmp_path / "classifier"
+        shutil.copytree(weights[3], classifier)
+        (classifier / "classifier.json").write_text((classifier / "classifier.json").read_text()[:20])
     elif case == "no data root":
         args[1] = tmp_path / "nowhere"
     elif case == "frame not there":
@@ -157,7 +162,8 @@ def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tm
         (root / "training/image_2/000001.png").write_bytes(b"garbage")
     elif case == "cuda without a GPU":
         args += ["--device", "cuda"]
-    proc = fusion_cli(*args)
+    # said before either framework loads, but for the device, which only torch can tell
+    proc = fusion_cli(*args) if case == "cuda without a GPU" else run_without_frameworks(["fusion.py", *args])
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = stderr_lines(proc)
     assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], proc.stderr[-2000:]
