@@ -6,7 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
+from kitti.runs import in_run
 from .config_keys import VERSION, added_after, paper_config, problems
+from .runio import WEIGHTS_NAME
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 PAPER = "paper"                              # the built-in config that is the table's defaults
@@ -111,8 +113,6 @@ def upgrade(config, where):
 
 def weights_config(weights):
     """The config a run trained its weights (a file or its run folder) with: config.json beside them, else `paper`."""
-    from kitti.runs import in_run
-    from .runio import WEIGHTS_NAME
     beside = in_run(weights, WEIGHTS_NAME).with_name("config.json")
     return str(beside) if beside.is_file() else "paper"
 

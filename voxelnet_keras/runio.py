@@ -6,8 +6,8 @@ WEIGHTS_NAME = "voxelnet.weights.h5"           # what a training run writes in i
 
 
 def weights_file(path):
-    """The weights of a .weights.h5 file or of the training run's folder that holds it, checked
-    before TensorFlow loads: there, named as Keras 3 reads weights, and HDF5 (FileNotFoundError, ValueError)."""
+    """A .weights.h5 file, or the training run's folder that holds it -> the file, checked before
+    TensorFlow loads: present, named as Keras 3 reads weights, HDF5 (FileNotFoundError, ValueError)."""
     weights = in_run(path, WEIGHTS_NAME)
     if not weights.is_file():
         raise FileNotFoundError(f"VoxelNet weights {weights} not found "
