@@ -112,13 +112,14 @@ def results(voxelnet_run, classifier_run, data, ids, out, device="auto"):
 
 
 def voxelnet_table(data, ids, lidar):
-    """Table 3.1: VoxelNet's results scored with the paper's protocol, and its inference time."""
+    """Table 3.1: VoxelNet's results scored with the paper's protocol (BEV, R11 as the VoxelNet code of the
+    paper's time scored, R40 beside it), and its inference time."""
     from kitti.eval import evaluate_frames
     scores = evaluate_frames([data.labels(i) for i in ids],
                              [kitti.read_labels(lidar / f"{i}.txt", need_score=True) for i in ids], "paper")
-    easy, moderate, hard = scores["r40"]["All"]["bev"]
+    easy, moderate, hard = scores["r11"]["All"]["bev"]
     ms = json.loads((lidar / "timing.json").read_text())["ms"] if (lidar / "timing.json").is_file() else None
-    return {"easy": easy, "moderate": moderate, "hard": hard, "inference_ms": ms, "r11": scores["r11"]["All"]["bev"]}
+    return {"easy": easy, "moderate": moderate, "hard": hard, "inference_ms": ms, "r40": scores["r40"]["All"]["bev"]}
 
 
 def classifier_tables(run):
@@ -147,9 +148,10 @@ def render(tables, about):
         return f"| {name} | " + " | ".join("-" if values.get(k) is None else fmt.format(values[k]) for k in keys) + " |"
     t31, keys31 = tables["table_3_1"], ("easy", "moderate", "hard", "inference_ms")
     lines = ["# The paper's tables, rerun", "", about, "",
-             "## Table 3.1: VoxelNet AP (paper protocol, BEV, R40) and inference time", "",
+             "## Table 3.1: VoxelNet AP (paper protocol, BEV, R11) and inference time", "",
              "| | easy | moderate | hard | ms |", "| --- | ---: | ---: | ---: | ---: |",
-             row("paper", t31["paper"], keys31, "{:.2f}"), row("ours", t31["ours"], keys31, "{:.2f}"), ""]
+             row("paper", t31["paper"], keys31, "{:.2f}"), row("ours", t31["ours"], keys31, "{:.2f}"),
+             row("ours, R40", dict(zip(keys31, t31["ours"]["r40"])), keys31, "{:.2f}"), ""]
     for name, title in (("table_3_2", "Table 3.2: classifier after stage 1"),
                         ("table_3_3", "Table 3.3: classifier after stage 2")):
         lines += [f"## {title}", "", "| | " + " | ".join(CLASSIFIER_KEYS) + " |", "| --- |" + " ---: |" * 6,

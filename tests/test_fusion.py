@@ -179,6 +179,17 @@ def test_paper_tables_from_real_runs(small_run, sample_classifier, sample_root, 
     assert tables["table_3_1"]["paper"] == {"easy": 75.52, "moderate": 54.73, "hard": 53.92, "inference_ms": 253}
     assert set(tables["table_3_1"]["ours"]) >= {"easy", "moderate", "hard", "inference_ms"}
     assert tables["table_3_1"]["ours"]["inference_ms"] > 0
+    # Table 3.1 is the paper protocol's BEV AP, R11 (R40 beside it), of VoxelNet's own results
+    from kitti.eval import evaluate_frames
+    from paper_tables import weights_key
+    lidar = tmp_path / "voxelnet_results" / weights_key(small_run / "voxelnet.weights.h5")
+    sample = kitti.Dataset(sample_root)
+    scores = evaluate_frames([sample.labels(f"{i:06d}") for i in range(6)],
+                             [kitti.read_labels(lidar / f"{i:06d}.txt", need_score=True) for i in range(6)], "paper")
+    ours = tables["table_3_1"]["ours"]
+    assert [ours["easy"], ours["moderate"], ours["hard"]] == pytest.approx(list(scores["r11"]["All"]["bev"]))
+    assert ours["r40"] == pytest.approx(list(scores["r40"]["All"]["bev"]))
+    assert "| ours, R40 |" in (tmp_path / "tables.md").read_text()
     for name in ("table_3_2", "table_3_3"):
         assert set(tables[name]["ours"]) == {"train_loss", "valid_loss", "accuracy", "precision", "recall", "f1"}
         assert all(v is not None for v in tables[name]["ours"].values())
@@ -188,8 +199,6 @@ def test_paper_tables_from_real_runs(small_run, sample_classifier, sample_root, 
     assert "Of the 6 moderate objects" in (tmp_path / "tables.md").read_text()
     assert (tmp_path / "loss.png").is_file() and (tmp_path / "confusion_matrix.png").is_file()
     # Predictions are cached per frame under a hash of the weights: new weights never meet old results.
-    from paper_tables import weights_key
-    lidar = tmp_path / "voxelnet_results" / weights_key(small_run / "voxelnet.weights.h5")
     fused = tmp_path / "fused_results" / weights_key(small_run / "voxelnet.weights.h5", sample_classifier / "classifier.pth")
     every = [f"{i:06d}" for i in range(6)]
     assert sorted(p.stem for p in lidar.glob("*.txt")) == sorted(p.stem for p in fused.glob("*.txt")) == every
