@@ -9,6 +9,7 @@ On several GPUs (or machines): `torchrun --nproc_per_node N -m resnet_fastai.tra
 """
 import json
 import time
+import warnings
 from pathlib import Path
 
 from kitti.cli import PRECISION_AUTO, command_parser, count, fail, out_folder, positive_int, random_seed
@@ -18,6 +19,9 @@ from kitti.runs import prepare_run_dir
 
 from . import ARCH_NAMES, WEIGHTS_NAME
 from .distributed import broadcast_from_rank0, ddp, is_rank0, on_rank0_alone, start_processes, world
+
+# torch's notice about its own torch.jit.script, raised at fastai's import: not this command's to show
+warnings.filterwarnings("ignore", "`torch.jit.script` is deprecated", FutureWarning)
 
 PAPER_STAGE1_LR, PAPER_STAGE2_LR = "3e-3", "1e-6:1e-5"
 
@@ -225,6 +229,21 @@ def prepare_out(out, args):
     prepare_run_dir(out, record, args.overwrite, reset=lambda o: (o / "checkpoint.pth").unlink(missing_ok=True))
 
 
+def check_split(dls, crops, batch_size):
+    """The crops as the recipe splits them: two classes or more, a validation image, and a training
+    batch (fastai drops a last batch that is not full, so fewer images than one leave no step)."""
+    n_train, n_valid = len(dls.train_ds), len(dls.valid_ds)
+    if len(dls.vocab) < 2:
+        raise ValueError(f"--crops {crops}: images of {len(dls.vocab)} class ({', '.join(dls.vocab)}); a classifier "
+                         "needs two class subfolders or more")
+    if n_valid == 0:
+        raise ValueError(f"--crops {crops}: {n_train} images leave none to validate (the recipe holds out a fifth): "
+                         "add crops")
+    if len(dls.train) == 0:
+        raise ValueError(f"--crops {crops}: {n_train} images to train ({n_valid} of {n_train + n_valid} held out to "
+                         f"validate) fill no batch of --batch-size {batch_size}: lower --batch-size or add crops")
+
+
 def main(argv=None):
     args = parse_args(argv)
     stage1_lr, stage2_lr = parse_lr(args.stage1_lr, "--stage1-lr"), parse_lr(args.stage2_lr, "--stage2-lr")
@@ -240,14 +259,15 @@ def main(argv=None):
     from .recipe import dataloaders
     out = Path(args.out)
     start_processes()                                  # torch.distributed, when launched on several
+    set_seed(args.seed, reproducible=args.reproducible)
+    dls = dataloaders(crops, bs=args.batch_size, seed=args.seed, presize=args.presize, size=args.size, num_workers=args.workers)
     if is_rank0():
-        try:
+        try:                                           # the data checked before the run folder is made
+            check_split(dls, crops, args.batch_size)
             prepare_out(out, args)
         except ValueError as err:
             fail(err)
     broadcast_from_rank0(None)                          # the others wait for the run folder
-    set_seed(args.seed, reproducible=args.reproducible)
-    dls = dataloaders(crops, bs=args.batch_size, seed=args.seed, presize=args.presize, size=args.size, num_workers=args.workers)
     learn = build_learner(args, dls)
     set_precision(learn, args.precision)
     checkpoint = EpochCheckpoint(out)

@@ -195,6 +195,29 @@ def test_a_foreign_or_corrupt_classifier_run_is_named(tmp_path):
         Classifier.load(tmp_path)
 
 
+@pytest.mark.slow
+def test_crops_too_few_to_split_or_of_one_class_are_named_before_a_run_folder(digits_folder, tmp_path):
+    """fastai's own split of the crops (a fifth held out) decides: one class, or fewer training
+    images than one batch (the last one, not full, is dropped: no step at all), is one line, exit 2."""
+    import shutil
+    from conftest import stderr_lines
+    crops = tmp_path / "crops"
+    for label, n in (("digit0", 4), ("digit1", 3)):
+        (crops / label).mkdir(parents=True)
+        for f in sorted((digits_folder / label).glob("*.png"))[:n]:
+            shutil.copy(f, crops / label / f.name)
+    shutil.copytree(crops / "digit0", tmp_path / "one" / "digit0")
+    for folder, batch, needle in ((crops, 8, "6 images to train (1 of 7 held out to validate) fill no batch of --batch-size 8"),
+                                  (tmp_path / "one", 2, "images of 1 class (digit0); a classifier needs two")):
+        out = tmp_path / "run"
+        proc = subprocess.run([sys.executable, "-m", "resnet_fastai.train", "--crops", str(folder), "--out", str(out),
+                               "--arch", "resnet18", "--no-pretrained", "--workers", "0", "--batch-size", str(batch)],
+                              cwd=REPO, capture_output=True, text=True, timeout=300)
+        lines = stderr_lines(proc)
+        assert proc.returncode == 2 and len(lines) == 1 and needle in lines[0], proc.stderr[-2000:]
+        assert not out.exists()
+
+
 def test_resnet_fastai_never_imports_tensorflow():
     code = "import resnet_fastai, resnet_fastai.train, resnet_fastai.crops, sys; assert 'tensorflow' not in sys.modules"
     assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
