@@ -70,8 +70,7 @@ def parse_args(argv=None):
     p.add_argument("--low-light-study", action="store_true", help="with --split: accuracy and AP against darkness")
     p.add_argument("--demo", action="store_true",
                    help=f"synthetic KITTI and two small models, made on first use and cached in {DEMO_CACHE.relative_to(REPO)} (the first "
-                        "run trains both on the CPU: 10-15 minutes on 2 cores (AMX Xeon, AMD EPYC), up to 40 on older ones; later runs take seconds); "
-                        f"shows frame {DEMO_FRAME} unless --frame or --split says otherwise")
+                        f"run trains both: 5-35 minutes on 2 CPU cores, by the CPU; then seconds); shows frame {DEMO_FRAME} unless --frame or --split says otherwise")
     p.add_argument("--demo-cache", metavar="DIR", type=out_folder,
                    help=f"where --demo keeps its data and models (default: {DEMO_CACHE.relative_to(REPO)} in the clone; "
                         "on Colab a Drive folder keeps them)")
@@ -104,8 +103,10 @@ def main(argv=None):
             raise UserError(f"{err}; get KITTI's object data into it, or run `python fusion.py --demo --frame 000123`") from None
         ids = data.ids(args.split) if args.split else [args.frame]
         ids = take_shard(ids, args.shard) if args.shard else ids
-        if ids:             # a missing or malformed frame is reported before the models load
+        if ids:             # a missing or malformed frame, or the labels a score needs, said before the models load
             data.check_frame(ids[0], labels=data.has_labels(ids[0]))
+            if args.eval or args.low_light_study:
+                data.check_labelled(ids, f"--split {args.split}, scored against its labels")
         fusion = Fusion(args.voxelnet_weights, args.classifier_weights, args.voxelnet_config, args.precision, args.device)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

@@ -105,6 +105,15 @@ class Dataset:
     def has_labels(self, frame_id):
         return (self.part / "label_2" / f"{check_frame_id(frame_id)}.txt").is_file()
 
+    def check_labelled(self, ids, what):
+        """Every frame of `ids` with a label file, said before hours of work that would stop at the
+        first without one: FileNotFoundError naming `what` needs them, how many lack one and the first."""
+        missing = [f for f in ids if not self.has_labels(f)]
+        if missing:
+            hint = "; KITTI's testing/ has no labels" if self.part.name == "testing" else ""
+            raise FileNotFoundError(f"{what}: {len(missing)} of its {len(ids)} frame(s) without a label file in "
+                                    f"{self.part / 'label_2'} (first: {missing[0]}{hint})")
+
     def image_shape(self, frame_id):
         """(H, W) of image_2 without decoding the whole picture."""
         path = self.path("image_2", frame_id, ".png")

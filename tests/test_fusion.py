@@ -131,6 +131,7 @@ def weights(small_run, sample_classifier):
     ("corrupt calibration", "000001.txt"),
     ("corrupt image", "000001.png"),
     ("classifier.json cut short", "classifier.json, line 2: not JSON"),
+    ("eval of frames without labels", "--split sample, scored against its labels: 1 of its 6 frame(s) without a label file"),
     ("cuda without a GPU", "--device cuda"),
 ])
 def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tmp_path):
@@ -154,6 +155,9 @@ def test_bad_input_is_one_line_and_exit_2(case, needle, weights, sample_root, tm
         args[3] = "999999"
     elif case == "bad frame id":
         args[3] = "../../etc/passwd"
+    elif case == "eval of frames without labels":          # said before the split is fused, not after
+        args[2:4] = ["--split", "sample", "--eval"]
+        (root / "training/label_2/000003.txt").unlink()
     elif case == "corrupt velodyne":
         (root / "training/velodyne/000001.bin").write_bytes(b"\0" * 30)
     elif case == "corrupt calibration":

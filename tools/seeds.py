@@ -125,10 +125,7 @@ def check_splits(root, splits):
     import kitti
     for split in splits:
         data = kitti.Dataset(root)
-        missing = [f for f in data.ids(split) if not data.has_labels(f)]
-        if missing:
-            raise FileNotFoundError(f"split {split!r} of {root}: {len(missing)} frame(s) without a label file in "
-                                    f"{data.part / 'label_2'} (first: {missing[0]}); every figure needs labels")
+        data.check_labelled(data.ids(split), f"split {split!r} of {root}, which every figure scores")
 
 
 def measure_seed(args, seed):
