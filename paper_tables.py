@@ -184,13 +184,14 @@ def main(argv=None):
     p.add_argument("--partial", action="store_true", help="tabulate runs that have not finished, marked as such")
     args = p.parse_args(argv)
     voxelnet_run, classifier_run, out = Path(args.voxelnet_run), Path(args.classifier_run), Path(args.out)
-    try:
+    try:                          # the data and both runs checked before a frame is predicted
+        data = kitti.Dataset(args.data_root)
+        ids = data.ids(args.split)
+        data.check_labelled(ids, f"--split {args.split}, which the tables score")
         for path in (voxelnet_run / VOXELNET_FILE, voxelnet_run / "config.json",
                      classifier_run / "metrics.json", classifier_run / CLASSIFIER_FILE):
             if not path.is_file():
                 raise FileNotFoundError(f"{path} not found: is that a finished training run?")
-        data = kitti.Dataset(args.data_root)
-        ids = data.ids(args.split)
         missing = unfinished(voxelnet_run, classifier_run)
         if missing and not args.partial:
             raise ValueError("; ".join(missing) + " (finish them, or give --partial to tabulate them as they are)")

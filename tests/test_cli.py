@@ -111,6 +111,9 @@ def bad(tmp_path_factory):
     (root / "whole.json").write_text(json.dumps(whole))
     (root / "broken.json").write_text('{"base": "small", ')
     (root / "afile").write_text("not a folder\n")
+    (root / "unlabelled" / "training" / "label_2").mkdir(parents=True)     # only has_labels reads this root
+    (root / "unlabelled" / "training" / "label_2" / "000000.txt").write_text("")
+    (root / "unlabelled" / "two.txt").write_text("000000\n000001\n")
     (root / "crops").mkdir()
     (root / "garbage.weights.h5").write_bytes(bytes(range(256)) * 8)
     return root
@@ -174,6 +177,10 @@ USER_ERRORS = [
     ("crops: no data root", ["-m", "resnet_fastai.crops", "--data-root", "{bad}/nowhere", "--out", "{out}"],
      "does not exist"),
     ("eval: no labels", ["-m", "kitti.eval", "--gt-dir", "{bad}/nowhere", "--det-dir", "{bad}"], "nowhere"),
+    ("paper tables: frames without labels", ["paper_tables.py", "--voxelnet-run", "{bad}/v", "--classifier-run",
+                                             "{bad}/c", "--data-root", "{bad}/unlabelled", "--split",
+                                             "{bad}/unlabelled/two.txt", "--out", "{out}"],
+     "which the tables score: 1 of its 2 frame(s) without a label file"),
     ("paper tables: no runs", ["paper_tables.py", "--voxelnet-run", "{bad}/v", "--classifier-run", "{bad}/c",
                                "--data-root", "{sample}", "--split", "sample", "--out", "{out}"], "finished training run"),
 ]
