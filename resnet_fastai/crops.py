@@ -100,6 +100,7 @@ def plot_examples(out, rows, path, per_class=6, seed=0):
 def make_crops(root, split, out, per_class=1000, seed=0, progress=True, boxes="labels"):
     data = kitti.Dataset(root)
     ids = data.ids(split)
+    data.check_labelled(ids, f"split {split!r}, whose labelled boxes are cropped")     # before minutes of reading
     found, counts = collect(data, ids, boxes, progress)
     short = {c: counts[c] for c in CLASSES if counts[c] < per_class}
     if short:

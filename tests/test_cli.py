@@ -181,6 +181,9 @@ USER_ERRORS = [
                                              "{bad}/c", "--data-root", "{bad}/unlabelled", "--split",
                                              "{bad}/unlabelled/two.txt", "--out", "{out}"],
      "which the tables score: 1 of its 2 frame(s) without a label file"),
+    ("crops: frames without labels", ["-m", "resnet_fastai.crops", "--data-root", "{bad}/unlabelled", "--split",
+                                      "{bad}/unlabelled/two.txt", "--out", "{out}"],
+     "whose labelled boxes are cropped: 1 of its 2 frame(s) without a label file"),
     ("paper tables: no runs", ["paper_tables.py", "--voxelnet-run", "{bad}/v", "--classifier-run", "{bad}/c",
                                "--data-root", "{sample}", "--split", "sample", "--out", "{out}"], "finished training run"),
 ]
