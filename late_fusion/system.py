@@ -7,10 +7,9 @@ import numpy as np
 
 from kitti.frame import in_memory_frame, read_frame
 from kitti.geometry import crop_box
-from kitti.runs import in_run
-from resnet_fastai.inference import WEIGHTS_NAME as CLASSIFIER_FILE, run_files
+from resnet_fastai.inference import run_files
 from voxelnet_keras.config import load_config, weights_config
-from voxelnet_keras.runio import WEIGHTS_NAME as VOXELNET_FILE, weights_file
+from voxelnet_keras.runio import weights_file
 
 from .fused_frame import FusedFrame
 
@@ -59,20 +58,13 @@ class Fusion:
     """The two trained networks and the projection between them."""
 
     def __init__(self, voxelnet_weights, classifier_weights, config=None, precision="fp32", device="auto"):
-        voxelnet_file = in_run(voxelnet_weights, VOXELNET_FILE)
-        if not voxelnet_file.is_file():
-            raise UserError(f"VoxelNet weights {voxelnet_file} not found: train them with "
-                            "`python -m voxelnet_keras.train --out runs/voxelnet ...`, pass --voxelnet-weights, "
-                            "or try `python fusion.py --demo --frame 000123`")
-        classifier_file = in_run(classifier_weights, CLASSIFIER_FILE)
-        if not classifier_file.is_file():
-            raise UserError(f"classifier weights {classifier_file} not found: train them with "
-                            "`python -m resnet_fastai.train --out runs/classifier ...`, pass --classifier-weights, "
-                            "or try `python fusion.py --demo --frame 000123`")
-        try:                        # the files' names and formats, checked before either framework loads
-            weights_file(voxelnet_file)
-            run_files(classifier_file)
-        except (FileNotFoundError, ValueError) as err:
+        try:                        # both runs' files, checked before either framework loads
+            voxelnet_file = weights_file(voxelnet_weights)
+            classifier_file, _ = run_files(classifier_weights)
+        except FileNotFoundError as err:
+            raise UserError(f"{err}; pass --voxelnet-weights and --classifier-weights, or try "
+                            "`python fusion.py --demo --frame 000123`") from None
+        except ValueError as err:
             raise UserError(str(err)) from None
         self.weights = {"voxelnet": voxelnet_file, "classifier": classifier_file}      # the files loaded
         self.config = load_config(config or weights_config(voxelnet_file))

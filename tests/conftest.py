@@ -69,7 +69,7 @@ def sample(sample_root):
 
 @pytest.fixture(scope="session")
 def synth_root(tmp_path_factory):
-    """Ten synthetic frames, made once per test session."""
+    """Ten synthetic frames, made once per test run."""
     from kitti import synth
     root = tmp_path_factory.mktemp("synth")
     synth.generate(root, 10, seed=7)
@@ -136,14 +136,14 @@ def fusion_cli(*args):
 
 
 def built_once(tmp_path_factory, worker_id, name, build):
-    """The folder `build(folder)` fills, built once a session: under pytest-xdist the first worker to ask
+    """The folder `build(folder)` fills, built once a test run: under pytest-xdist the first worker to ask
     builds it while another that asks waits on a file lock, then both use it (a build that fails leaves
     no mark, so the next to ask builds it again and fails with its own message)."""
     if worker_id == "master":                                 # one process: nothing to share
         folder = tmp_path_factory.mktemp(name)
         build(folder)
         return folder
-    folder = tmp_path_factory.getbasetemp().parent / name       # the session's, shared by its workers
+    folder = tmp_path_factory.getbasetemp().parent / name       # the test run's, shared by its workers
     with FileLock(f"{folder}.lock"):
         if not (folder / ".built").is_file():
             shutil.rmtree(folder, ignore_errors=True)
